@@ -1,0 +1,62 @@
+"""Shared fixtures: small synthetic maps, a small real-map scenario set, and the default parameters."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from preprocessing.raster import Grid, build_layers
+from preprocessing.scenarios import context_from_raster, generate_set, load_map
+from wta_jax.params import Params
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ZUG = os.path.join(HERE, "data", "maps", "zug_bahnhof", "zug_bahnhof.shp")
+AACHEN = os.path.join(HERE, "data", "maps", "aachen_melaten", "aachen_melaten.shp")
+
+
+@pytest.fixture(scope="session")
+def params() -> dict:
+    return Params().to_dict()
+
+
+def synthetic_context(image: np.ndarray, params: dict, name: str = "synthetic"):
+    """A map context from a binary image (255 free, 0 building) at 1 m per pixel, origin (0, 0) top-left."""
+    h, w = image.shape
+    grid = Grid(origin_x=0.0, origin_y=0.0, res=1.0, height=h, width=w)
+    blds = np.argwhere(image == 0)
+    extent = float(max(np.ptp(blds[:, 0]), np.ptp(blds[:, 1]))) if len(blds) else float(max(h, w))
+    raster = build_layers(image, grid, params["inflate_m"], extent, name)
+    return context_from_raster(raster)
+
+
+def px_to_m(ctx, cr) -> np.ndarray:
+    return ctx.raster.grid.to_m(np.asarray(cr, np.float64))
+
+
+@pytest.fixture(scope="session")
+def blocks_image() -> np.ndarray:
+    """A 260 x 260 m town: a 3 x 3 grid of 40 m blocks with 30 m streets, one block with a courtyard."""
+    img = np.full((260, 260), 255, np.uint8)
+    for r in range(3):
+        for c in range(3):
+            r0, c0 = 30 + r * 70, 30 + c * 70
+            img[r0:r0 + 40, c0:c0 + 40] = 0
+    img[115:135, 115:135] = 255  # courtyard of the centre block (closed: not reachable)
+    return img
+
+
+@pytest.fixture(scope="session")
+def blocks_ctx(blocks_image, params):
+    return synthetic_context(blocks_image, params, "blocks")
+
+
+@pytest.fixture(scope="session")
+def zug_ctx(params):
+    return load_map(ZUG, params, cache_dir=None)
+
+
+@pytest.fixture(scope="session")
+def zug_set(zug_ctx, params):
+    """A small real-map set: 3 scenarios, 4 units, 3 targets, 6 paths per pair."""
+    return generate_set(zug_ctx, "s1", 3, 7, params, units=4, targets=3, paths=6, progress=False)

@@ -1,0 +1,87 @@
+"""Frozen configuration dataclasses turned into command-line options, and back.
+
+Every field of a config dataclass becomes ``--field-name`` with the field's default; ``bool`` fields become
+``--flag`` / ``--no-flag``; tuples take several values. Model constants (:class:`wta_jax.params.Params`) are
+overridden with ``--param name=value`` (value in JSON: ``--param lam=20 --param beta=[0.7,0.1,0.1,0.1]``).
+
+Example:
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class C:
+    ...     count: int = 3
+    ...     name: str = "a"
+    >>> p = argparse.ArgumentParser(); add_config_args(p, C)
+    >>> config_from_args(C, p.parse_args(["--count", "5"]))
+    C(count=5, name='a')
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import typing
+from typing import Any, Sequence
+
+from wta_jax.params import Params
+
+
+def _base_type(tp: Any) -> tuple[Any, bool]:
+    """(scalar type, optional?) of an annotation such as ``int | None``."""
+    args = typing.get_args(tp)
+    if args and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        return rest[0], True
+    return tp, False
+
+
+def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = ()) -> None:
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        opt = "--" + f.name.replace("_", "-")
+        tp, optional = _base_type(hints[f.name])
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore
+        helptext = f.metadata.get("help", "") + f" (default: {default})"
+        if tp is bool:
+            parser.add_argument(opt, dest=f.name, action=argparse.BooleanOptionalAction, default=default,
+                                help=helptext)
+        elif typing.get_origin(tp) is tuple:
+            inner = typing.get_args(tp)[0]
+            parser.add_argument(opt, dest=f.name, type=inner, nargs="+", default=default, help=helptext)
+        else:
+            parser.add_argument(opt, dest=f.name, type=tp, default=default, help=helptext,
+                                choices=f.metadata.get("choices"))
+
+
+def config_from_args(cls: type, args: argparse.Namespace, **override: Any) -> Any:
+    kwargs = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if hasattr(args, f.name)}
+    for k, v in kwargs.items():
+        if isinstance(v, list):
+            kwargs[k] = tuple(v)
+    kwargs.update(override)
+    return cls(**kwargs)
+
+
+def add_param_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a model constant of MODEL.md section 1 (value in JSON), repeatable")
+
+
+def params_from_args(args: argparse.Namespace, base: Params | None = None) -> Params:
+    d = (base or Params()).to_dict()
+    names = set(d)
+    for item in getattr(args, "param", []) or []:
+        if "=" not in item:
+            raise SystemExit(f"--param needs NAME=VALUE, got {item!r}")
+        name, value = item.split("=", 1)
+        if name not in names:
+            raise SystemExit(f"--param: unknown constant {name!r}; known: {', '.join(sorted(names))}")
+        try:
+            d[name] = json.loads(value)
+        except ValueError:
+            raise SystemExit(f"--param {name}: value {value!r} is not JSON (numbers, lists like [1,2,3,4])")
+    return Params.from_dict(d)
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}

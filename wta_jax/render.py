@@ -1,0 +1,107 @@
+"""Drawing scenarios, plans and learning curves as PNG files (matplotlib, no display needed)."""
+from __future__ import annotations
+
+import io
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from wta_jax.io import atomic_write_bytes  # noqa: E402
+from wta_jax.params import TYPE_NAMES  # noqa: E402
+
+TYPE_MARKERS = {0: ("*", "command (zh)"), 1: ("s", "logistics (hq)"), 2: ("D", "armored (zj)"),
+                3: ("^", "support (bz)")}
+
+
+def _save(fig, out: str) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(out, buf.getvalue())
+
+
+def _map_extent(data: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
+    img = data["map_image"]
+    ox, oy = (float(v) for v in data["map_origin"])
+    res = float(data["map_res"])
+    h, w = img.shape
+    return ox - res / 2, ox + (w - 0.5) * res, oy - (h - 0.5) * res, oy + res / 2
+
+
+def render_scenario(data: Mapping[str, np.ndarray], index: int, out: str,
+                    plan: Mapping[str, Sequence[int]] | None = None, candidates: bool = True,
+                    title: str | None = None) -> None:
+    """Map, units (by type), targets (by firepower), candidate paths faint, and a plan's chosen paths."""
+    s = data["path_valid"].shape[0]
+    if not 0 <= index < s:
+        raise ValueError(f"scenario index {index} out of range 0..{s - 1}")
+    fig, ax = plt.subplots(figsize=(7.5, 9))
+    if "map_image" in data:
+        ax.imshow(data["map_image"], cmap="gray", vmin=0, vmax=255, extent=_map_extent(data), interpolation="nearest")
+    upos, tpos = data["unit_pos"][index], data["target_pos"][index]
+    utype, fp = data["unit_type"][index], data["target_fp"][index]
+    valid, xy = data["path_valid"][index], data["path_xy"][index]
+    n, k, l = valid.shape
+    cmap = plt.get_cmap("tab10" if k <= 10 else "tab20")
+    if candidates:
+        for i in range(n):
+            for j in range(k):
+                for q in range(l):
+                    if valid[i, j, q]:
+                        p = xy[i, j, q]
+                        p = p[~np.isnan(p[:, 0])]
+                        ax.plot(p[:, 0], p[:, 1], color="tab:blue", lw=0.4, alpha=0.12)
+    reserve = []
+    if plan is not None:
+        for i, (tj, q) in enumerate(zip(plan["target"], plan["path"])):
+            if tj < 0:
+                reserve.append(i)
+                continue
+            p = xy[i, tj, q]
+            p = p[~np.isnan(p[:, 0])]
+            ax.plot(p[:, 0], p[:, 1], color=cmap(tj % cmap.N), lw=2.2, alpha=0.9)
+    for t, (marker, label) in TYPE_MARKERS.items():
+        sel = np.flatnonzero(utype == t)
+        if sel.size:
+            ax.scatter(upos[sel, 0], upos[sel, 1], marker=marker, s=70, c="tab:green", edgecolors="k", zorder=5,
+                       label=label)
+    if reserve:
+        ax.scatter(upos[reserve, 0], upos[reserve, 1], marker="o", s=220, facecolors="none", edgecolors="tab:orange",
+                   linewidths=2, zorder=6, label="reserve")
+    for i in range(n):
+        ax.annotate(str(i), upos[i], textcoords="offset points", xytext=(5, 5), fontsize=7, zorder=7)
+    sizes = 60 + 60 * fp / fp.max()
+    ax.scatter(tpos[:, 0], tpos[:, 1], s=sizes, c=[cmap(j % cmap.N) for j in range(k)], marker="X",
+               edgecolors="k", zorder=5, label="target (size: firepower)")
+    for j in range(k):
+        ax.annotate(f"T{j} Zs={fp[j]:.1f}", tpos[j], textcoords="offset points", xytext=(6, -10), fontsize=7,
+                    color="darkred", zorder=7)
+    day = "day" if int(data["day"][index]) == 1 else "night"
+    ax.set_title(title or f"scenario {index}: {n} units, {k} targets, {l} paths per pair, {day}")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    _save(fig, out)
+
+
+def render_curves(rows: Sequence[Mapping[str, float]], out: str, keys: Sequence[str] = ("mean_return",
+                  "feasible_share", "entropy"), title: str = "learning curve") -> None:
+    """Per-update metrics (one dict per update) as stacked line plots against env steps."""
+    keys = [k for k in keys if rows and k in rows[0]]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.2 * max(len(keys), 1)), sharex=True, squeeze=False)
+    x = [r.get("env_steps", i) for i, r in enumerate(rows)]
+    for ax, key in zip(axes[:, 0], keys):
+        ax.plot(x, [r[key] for r in rows], lw=1.2)
+        ax.set_ylabel(key)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("env steps")
+    axes[0, 0].set_title(title)
+    _save(fig, out)
+
+
+__all__ = ["render_scenario", "render_curves", "TYPE_NAMES"]
