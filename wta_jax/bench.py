@@ -46,3 +46,109 @@ def bench_prep(map_path: str | None, count: int, seed: int, families=("s1", "s2"
     out["peak_rss_mib"] = round(peak_rss_mib(), 1)
     print(f"peak memory {out['peak_rss_mib']:.0f} MiB")
     return out
+
+
+def _bench_set(family: str, count: int, seed: int) -> dict:
+    """A benchmark set on the default map, cached under the cache folder (drawn once per family/count/seed)."""
+    import os
+
+    from preprocessing.scenarios import default_cache_dir, generate_set, load_map, write_set
+    from wta_jax.io import load_set
+    from wta_jax.params import Params
+
+    path = os.path.join(default_cache_dir(), f"bench-{family}-{count}-{seed}.npz")
+    if not os.path.exists(path):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        params = Params().to_dict()
+        ctx = load_map(None, params)
+        write_set(path, generate_set(ctx, family, count, seed, params, workers=os.cpu_count() or 1))
+    return load_set(path)
+
+
+def _timeit(fn, *args, repeat: int = 3) -> float:
+    import jax
+
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def bench_model(count: int, seed: int) -> dict:
+    """Plans scored per second, environment steps per second, and the solver table (time, gap to exact)."""
+    import jax
+    import jax.numpy as jnp
+
+    from wta_jax.env import AssignmentEnv, make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import cost, cost_set, scenarios_from_set, slice_tree
+    from wta_jax.solvers import solve
+
+    out: dict = {"device": str(jax.devices()[0]), "plans_per_second": {}, "solvers": {}}
+    sets = {fam: _bench_set(fam, count, seed) for fam in ("s1", "s2")}
+    sets["s5"] = _bench_set("s5", 4, seed)
+    for fam in ("s1", "s5"):
+        d = sets[fam]
+        p = set_params(d)
+        data = make_env_data(scenarios_from_set(d), p)
+        scen, der = slice_tree(data.scen, 0), slice_tree(data.der, 0)
+        _, n, k, l = d["path_valid"].shape
+        batch = 1 << 18
+        key = jax.random.PRNGKey(0)
+        t = jax.random.randint(key, (batch, n), -1, k)
+        q = jax.random.randint(key, (batch, n), 0, l)
+        score = jax.jit(lambda t, q: jax.vmap(cost, (None, None, None, 0, 0))(scen, der, p, t, q).J)
+        sec = _timeit(score, t, q)
+        out["plans_per_second"][fam] = batch / sec
+        print(f"cost function, {fam}: {batch / sec:,.0f} plans scored per second (batch {batch}, one scenario)")
+    # Environment steps per second, random legal actions, 1,024 environments, auto-reset.
+    d = sets["s1"]
+    p = set_params(d)
+    env = AssignmentEnv(p, make_env_data(scenarios_from_set(d), p))
+    n_env, n_steps = 1024, 64
+
+    def run(key):
+        keys = jax.random.split(key, n_env)
+        states, obs = jax.vmap(env.reset)(keys)
+
+        def body(carry, k):
+            states, obs = carry
+            ka, kr = jax.random.split(k)
+            a = jax.random.categorical(ka, jnp.where(obs.action_mask, 0.0, -jnp.inf))
+            states, obs, r, done, _ = jax.vmap(env.step)(states, a)
+            rs, ro = jax.vmap(env.reset)(jax.random.split(kr, n_env))
+            pick = lambda new, old: jnp.where(done.reshape((-1,) + (1,) * (old.ndim - 1)), new, old)  # noqa
+            states = jax.tree_util.tree_map(pick, rs, states)
+            obs = jax.tree_util.tree_map(pick, ro, obs)
+            return (states, obs), r.sum()
+
+        _, rs = jax.lax.scan(body, (states, obs), jax.random.split(key, n_steps))
+        return rs.sum()
+
+    sec = _timeit(jax.jit(run), jax.random.PRNGKey(1))
+    out["env_steps_per_second"] = n_env * n_steps / sec
+    print(f"environment, s1: {n_env * n_steps / sec:,.0f} steps per second ({n_env} environments, random legal "
+          f"actions, observation included)")
+    for fam in ("s1", "s2"):
+        d = sets[fam]
+        p = set_params(d)
+        data = make_env_data(scenarios_from_set(d), p)
+        exact = solve("exact", p, data)
+        rows = {}
+        for method in ("exact", "greedy", "ga", "local"):
+            res = exact if method == "exact" else solve(method, p, data, seed=seed)
+            f = cost_set(data.scen, data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
+            J, feas = np.asarray(f.J), np.asarray(f.feasible)
+            gap = (J / exact.optimum - 1.0)[feas & exact.found]
+            rows[method] = {"seconds_per_scenario": res.seconds_per_scenario, "mean_gap": float(gap.mean()),
+                            "max_gap": float(gap.max()), "feasible": float(feas.mean())}
+            print(f"{fam} {method:>6}: {res.seconds_per_scenario:8.3f} s per scenario, mean gap to exact "
+                  f"{100 * gap.mean():6.2f} % (max {100 * gap.max():6.2f} %), feasible {feas.mean():.0%} "
+                  f"[{len(J)} scenarios, compile included]")
+        out["solvers"][fam] = rows
+    out["peak_rss_mib"] = round(peak_rss_mib(), 1)
+    print(f"peak memory {out['peak_rss_mib']:.0f} MiB")
+    return out

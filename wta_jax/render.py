@@ -85,7 +85,9 @@ def render_scenario(data: Mapping[str, np.ndarray], index: int, out: str,
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
-    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.tick_params(labelsize=7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.9)
     _save(fig, out)
 
 

@@ -1,0 +1,139 @@
+"""Solvers: exact against brute force, heuristics feasible and never better than exact, CLI."""
+from __future__ import annotations
+
+import itertools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reference import random_scenario_arrays, stack
+from wta_jax.cli import main as wta_main
+from wta_jax.env import make_env_data
+from wta_jax.model import cost_set, scenarios_from_set
+from wta_jax.params import Params
+from wta_jax.solvers import solve
+from wta_jax.solvers.exact import TooLargeError
+
+
+def brute_force(data, p):
+    """Least J over feasible plans by enumerating every plan (reserve or any (target, path) per unit)."""
+    scen = scenarios_from_set(data)
+    env_data = make_env_data(scen, p)
+    s, n, k, l = data["path_valid"].shape
+    actions = [(-1, 0)] + [(j, q) for j in range(k) for q in range(l)]
+    plans = np.array(list(itertools.product(range(len(actions)), repeat=n)))
+    t = np.array([[actions[a][0] for a in row] for row in plans])
+    q = np.array([[actions[a][1] for a in row] for row in plans])
+    best = []
+    for si in range(s):
+        rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x[si:si + 1], len(plans), 0), tree)  # noqa
+        f = cost_set(rep(env_data.scen), rep(env_data.der), p, jnp.asarray(t), jnp.asarray(q))
+        J = np.where(np.asarray(f.feasible), np.asarray(f.J), np.inf)
+        best.append(J.min())
+    return np.array(best), env_data
+
+
+@pytest.mark.parametrize("n_units", [3, 4])
+def test_exact_equals_brute_force(n_units):
+    rng = np.random.default_rng(n_units)
+    scens = []
+    for _ in range(6):
+        sc = random_scenario_arrays(rng, n_units, 2, 3)
+        sc["unit_type"][:] = rng.permutation(np.resize([0, 1, 2, 3], n_units))  # zh in every instance
+        sc["target_fp"] = rng.uniform(1.0, 2.5, size=2)
+        scens.append(sc)
+    data = stack(scens)
+    p = Params()
+    best, env_data = brute_force(data, p)
+    res = solve("exact", p, env_data)
+    assert np.any(np.isfinite(best))
+    for s in range(len(scens)):
+        if np.isfinite(best[s]):
+            assert res.found[s]
+            assert res.optimum[s] == pytest.approx(best[s], rel=1e-5, abs=1e-6)
+            f = cost_set(jax.tree_util.tree_map(lambda x: x[s:s + 1], env_data.scen),
+                         jax.tree_util.tree_map(lambda x: x[s:s + 1], env_data.der), p,
+                         jnp.asarray(res.target[s:s + 1]), jnp.asarray(res.path[s:s + 1]))
+            assert bool(f.feasible[0]) and float(f.J[0]) == pytest.approx(best[s], rel=1e-5, abs=1e-6)
+        else:
+            assert not res.found[s]
+
+
+def test_exact_returns_no_plan_exactly_when_none_is_feasible():
+    rng = np.random.default_rng(11)
+    scens = [random_scenario_arrays(rng, 3, 2, 3) for _ in range(4)]
+    scens[0]["target_fp"] = np.array([50.0, 50.0])  # far more than all units together
+    scens[1]["target_fp"] = np.array([0.2, 0.2])  # even the weakest unit exceeds z_max on its own
+    scens[1]["unit_type"][:] = 2
+    data = stack(scens)
+    p = Params()
+    best, env_data = brute_force(data, p)
+    res = solve("exact", p, env_data)
+    assert not np.isfinite(best[0]) and not np.isfinite(best[1])
+    np.testing.assert_array_equal(res.found, np.isfinite(best))
+
+
+def test_exact_refuses_above_12_units():
+    rng = np.random.default_rng(0)
+    data = stack([random_scenario_arrays(rng, 13, 2, 2)])
+    p = Params()
+    with pytest.raises(TooLargeError, match="at most 12 units"):
+        solve("exact", p, make_env_data(scenarios_from_set(data), p))
+
+
+@pytest.fixture(scope="module")
+def zug_env(zug_set):
+    from wta_jax.io import set_params
+    p = set_params(zug_set)
+    return p, make_env_data(scenarios_from_set(zug_set), p)
+
+
+@pytest.fixture(scope="module")
+def s1_set(zug_ctx, params):
+    from preprocessing.scenarios import generate_set
+    return generate_set(zug_ctx, "s1", 4, 21, params, paths=6, progress=False)
+
+
+def test_heuristics_feasible_on_generated_s1_and_never_better_than_exact(s1_set):
+    from wta_jax.io import set_params
+    p = set_params(s1_set)
+    env_data = make_env_data(scenarios_from_set(s1_set), p)
+    exact = solve("exact", p, env_data)
+    assert exact.found.all()
+    for method, kw in (("greedy", {}), ("local", {"steps": 400, "chains": 8}),
+                       ("ga", {"population": 32, "generations": 40})):
+        res = solve(method, p, env_data, **kw)
+        f = cost_set(env_data.scen, env_data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
+        assert np.asarray(f.feasible).all(), method
+        assert np.all(np.asarray(f.J) >= exact.optimum - 1e-5), method
+
+
+def test_random_solver_obeys_masks(zug_env):
+    p, env_data = zug_env
+    res = solve("random", p, env_data, samples=4)
+    allowed = np.asarray(env_data.der.allowed)
+    for s in range(len(res.found)):
+        for i, (t, q) in enumerate(zip(res.target[s], res.path[s])):
+            if t >= 0:
+                assert allowed[s, i, t, q]
+
+
+def test_solve_and_eval_cli(tmp_path, zug_set, capsys):
+    from preprocessing.scenarios import write_set
+    set_path = tmp_path / "s.npz"
+    write_set(str(set_path), zug_set)
+    plans = tmp_path / "p.json"
+    assert wta_main(["solve", "--set", str(set_path), "--method", "exact", "--out", str(plans)]) == 0
+    capsys.readouterr()
+    assert wta_main(["eval", "--set", str(set_path), "--plans", str(plans), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert len(doc["scenarios"]) == 3 and doc["summary"]["feasible_share"] == 1.0
+    assert set(doc["scenarios"][0]) == {"J", "T", "M", "S", "De", "V", "feasible", "path_length", "makespan"}
+    bad = json.loads(plans.read_text())
+    bad[1]["target"][0] = 99
+    plans.write_text(json.dumps(bad))
+    assert wta_main(["eval", "--set", str(set_path), "--plans", str(plans)]) == 2
+    assert "scenario 1, unit 0: target 99 out of range" in capsys.readouterr().err

@@ -1,0 +1,218 @@
+"""The decision process of MODEL.md section 5 as a pure-functional environment (Jumanji style).
+
+One episode assigns the units of one scenario, one unit per step, in a fixed order (``N`` steps). The action
+of a step is ``0`` = reserve, or ``1 + j * L + k`` = target ``j`` by path ``k``. Masked: paths that are not
+allowed, actions that would push ``raw_j`` above ``z_max * Zs[j]``, padded targets, and every action but
+reserve for a padded unit.
+
+Reward: ``r_t = J(plan before step t) - J(plan after step t)``, where units not yet assigned count as reserve.
+The return of an episode is therefore ``J(all reserve) - J(final plan)``; ``J(all reserve) = lam * z_min * K``
+is a constant of the scenario, so the return equals ``-J`` of the final plan up to that constant.
+
+Everything is jit- and vmap-safe: no Python control flow on traced values, no host round trips.
+
+Observation fields (``N`` units, ``K`` targets, ``L`` paths; sizes may differ between sets, the features do
+not depend on them):
+
+* ``unit [U]`` -- the current unit: type one-hot (4), firepower ``Z_i / mean Z``, priority ``Im / 6``,
+  defence ``Df / 4``, day flag, share of the episode done, unassigned firepower (this unit and later ones)
+  over ``S0``, remaining coverage need over ``S0``.
+* ``targets [K, T]`` -- each target's group so far: ``Zs / mean Zs``, raw firepower / ``Zs``, effective
+  firepower / ``(z_min Zs)``, remaining need / ``Zs``, headroom ``(z_max Zs - raw) / Zs``, counts of units,
+  hq, zh and bz (/ 4), group time, threat and dynamic impact (each times ``K`` over its normaliser), max web,
+  target mask.
+* ``options [K, L, O]`` -- each (target, path) of the current unit: the change of ``J`` if taken, and its
+  four weighted parts and the change of the violation, then ``c``, ``m``, ``de`` (times ``K`` over their
+  normalisers), ``web``, ``Pdes``, ``Ele``, ``dis / Lref``, ``cong``, ``exposed / l0``, ``danger``, whether the
+  target would then be covered, the path's rank ``k / L``, and the action mask.
+* ``reserve [R]`` -- the reserve option: change of ``J`` (always 0) and the unit's share of unassigned force.
+* ``action_mask [1 + K L]`` -- legal actions.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from wta_jax.model import (Derived, Figures, Groups, Scenario, figures_from_groups, group_stats)
+from wta_jax.params import BZ, HQ, ZH, Params
+
+UNIT_FEATURES = 12
+TARGET_FEATURES = 15
+OPTION_FEATURES = 22
+RESERVE_FEATURES = 2
+
+
+class Observation(NamedTuple):
+    unit: chex.Array  # [U]
+    targets: chex.Array  # [K, T]
+    options: chex.Array  # [K, L, O]
+    reserve: chex.Array  # [R]
+    action_mask: chex.Array  # [1 + K * L] bool
+
+
+@struct.dataclass
+class State:
+    index: chex.Array  # [] int32, scenario of the set
+    step: chex.Array  # [] int32, the unit being assigned
+    target: chex.Array  # [N] int32, -1 reserve (and not yet assigned)
+    path: chex.Array  # [N] int32
+    J: chex.Array  # [] float32, J of the plan so far
+    scen: Scenario  # this scenario's tensors
+    der: Derived  # and its derived quantities
+
+
+class StepInfo(NamedTuple):
+    figures: Figures  # of the plan after this step (final figures when done)
+    index: chex.Array  # scenario index
+
+
+@struct.dataclass
+class EnvData:
+    """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``)."""
+
+    scen: Scenario
+    der: Derived
+
+    @property
+    def num_scenarios(self) -> int:
+        return self.scen.unit_type.shape[0]
+
+
+class AssignmentEnv:
+    """``reset``/``step`` over a scenario set held on the device. The params record is static."""
+
+    def __init__(self, params: Params, data: EnvData):
+        self.params = params
+        self.data = data
+        _, self.N, self.K, self.L = data.scen.path_valid.shape
+        self.num_actions = 1 + self.K * self.L
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, key: chex.PRNGKey) -> tuple[State, Observation]:
+        """A random scenario of the set."""
+        index = jax.random.randint(key, (), 0, self.data.num_scenarios)
+        return self.reset_to(index)
+
+    def reset_to(self, index: chex.Array) -> tuple[State, Observation]:
+        scen = jax.tree_util.tree_map(lambda x: x[index], self.data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[index], self.data.der)
+        target = jnp.full((self.N,), -1, jnp.int32)
+        path = jnp.zeros((self.N,), jnp.int32)
+        fig = figures_from_groups(scen, der, group_stats(scen, der, target, path), self.params)
+        state = State(index=jnp.asarray(index, jnp.int32), step=jnp.zeros((), jnp.int32), target=target,
+                      path=path, J=fig.J, scen=scen, der=der)
+        return state, self.observe(state)
+
+    def step(self, state: State, action: chex.Array) -> tuple[State, Observation, chex.Array, chex.Array, StepInfo]:
+        """Assign the current unit. Returns ``(state, observation, reward, done, info)``.
+
+        An illegal action is taken as reserve (the policy never samples one: its logits are masked).
+        """
+        mask = self.action_mask(state)
+        action = jnp.where(mask[action], action, 0)
+        j = jnp.where(action > 0, (action - 1) // self.L, -1)
+        k = jnp.where(action > 0, (action - 1) % self.L, 0)
+        i = state.step
+        target = state.target.at[i].set(j.astype(jnp.int32))
+        path = state.path.at[i].set(k.astype(jnp.int32))
+        fig = figures_from_groups(state.scen, state.der, group_stats(state.scen, state.der, target, path),
+                                  self.params)
+        new = state.replace(step=i + 1, target=target, path=path, J=fig.J)
+        done = new.step >= self.N
+        reward = state.J - fig.J
+        return new, self.observe(new), reward, done, StepInfo(figures=fig, index=state.index)
+
+    # ------------------------------------------------------------------ observation
+    def action_mask(self, state: State) -> chex.Array:
+        return self._mask_and_groups(state)[0]
+
+    def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array]:
+        scen, der, p = state.scen, state.der, self.params
+        i = jnp.minimum(state.step, self.N - 1)
+        g = group_stats(scen, der, state.target, state.path)
+        room = g.raw + der.Z[i] <= p.z_max * scen.target_fp + 1e-6  # [K]
+        opt = der.allowed[i] & room[:, None] & scen.target_mask[:, None] & scen.unit_mask[i]  # [K, L]
+        opt = opt & (state.step < self.N)
+        return jnp.concatenate([jnp.ones((1,), bool), opt.reshape(-1)]), g, opt
+
+    def observe(self, state: State) -> Observation:
+        scen, der, p = state.scen, state.der, self.params
+        mask, g, opt = self._mask_and_groups(state)
+        i = jnp.minimum(state.step, self.N - 1)
+        K, L = self.K, self.L
+        ut = scen.unit_type[i]
+        zs = scen.target_fp
+        tm = scen.target_mask.astype(jnp.float32)
+        kreal = jnp.maximum(tm.sum(), 1.0)
+        cur = figures_from_groups(scen, der, g, p)
+
+        # Each option's groups: target j's aggregates with unit i added by path k.
+        def with_unit(j: chex.Array, k: chex.Array) -> Groups:
+            hit = jnp.arange(K) == j
+            upd = lambda x, v: jnp.where(hit, v, x)  # noqa: E731
+            return g.replace(
+                raw=upd(g.raw, g.raw[j] + der.Z[i]), n_units=upd(g.n_units, g.n_units[j] + 1.0),
+                hqnum=upd(g.hqnum, g.hqnum[j] + (ut == HQ)), zhnum=upd(g.zhnum, g.zhnum[j] + (ut == ZH)),
+                bznum=upd(g.bznum, g.bznum[j] + (ut == BZ)),
+                cmax=upd(g.cmax, jnp.maximum(g.cmax[j], der.c[i, j, k])),
+                webmax=upd(g.webmax, jnp.maximum(g.webmax[j], der.web[i, j, k])),
+                Msum=upd(g.Msum, g.Msum[j] + der.m[i, j, k]), Desum=upd(g.Desum, g.Desum[j] + der.de[i, j, k]),
+                dis_sum=upd(g.dis_sum, g.dis_sum[j] + scen.dis[i, j, k]),
+                bad=g.bad + (~der.allowed[i, j, k]).astype(jnp.float32))
+
+        jj, kk = jnp.meshgrid(jnp.arange(K), jnp.arange(L), indexing="ij")
+        newg = jax.vmap(jax.vmap(with_unit))(jj, kk)  # fields [K, L, K]
+        newf = jax.vmap(jax.vmap(lambda gg: figures_from_groups(scen, der, gg, p)))(newg)  # [K, L]
+        b = p.beta
+        dJ = newf.J - cur.J
+        parts = [b[0] * (newf.T - cur.T) / der.T0, b[1] * (newf.M - cur.M) / der.M0,
+                 -b[2] * (newf.S - cur.S) / der.S0, b[3] * (newf.De - cur.De) / der.De0, newf.V - cur.V]
+        F_new = (g.raw[:, None] + der.Z[i]) * (1.0 + p.hq_gain * (g.hqnum[:, None] + (ut == HQ))
+                                               + p.zh_gain * (1.0 - jnp.maximum(g.webmax[:, None], der.web[i]))
+                                               * (g.zhnum[:, None] + (ut == ZH)))
+        covered = (F_new >= p.z_min * zs[:, None]).astype(jnp.float32)
+        optf = jnp.stack([
+            dJ, *parts,
+            der.c[i] * kreal / der.T0, der.m[i] * kreal / der.M0, der.de[i] * kreal / der.De0,
+            der.web[i], der.Pdes[i], der.Ele[i], scen.dis[i] / jnp.maximum(der.Lref, 1.0), scen.cong[i],
+            scen.exposed[i] / p.l0_m, scen.danger[i], covered,
+            jnp.broadcast_to(jnp.arange(L) / L, (K, L)), opt.astype(jnp.float32),
+            jnp.broadcast_to(tm[:, None], (K, L)),
+            jnp.broadcast_to((g.n_units == 0)[:, None].astype(jnp.float32), (K, L)),
+            jnp.broadcast_to(zs[:, None] / jnp.maximum(jnp.sum(zs * tm) / kreal, 1e-6), (K, L)),
+        ], axis=-1)
+        optf = jnp.where(opt[..., None], optf, 0.0)
+        F = g.raw * (1.0 + p.hq_gain * g.hqnum + p.zh_gain * (1.0 - g.webmax) * g.zhnum)
+        need = jnp.maximum(0.0, p.z_min * zs - F) * tm
+        tgt = jnp.stack([
+            zs / jnp.maximum(jnp.sum(zs * tm) / kreal, 1e-6), g.raw / zs, F / (p.z_min * zs), need / zs,
+            (p.z_max * zs - g.raw) / zs, g.n_units / 4, g.hqnum / 4, g.zhnum / 4, g.bznum / 4,
+            g.cmax / (1.0 + p.bz_gain * g.bznum) * kreal / der.T0, g.Msum * kreal / der.M0,
+            g.Desum * kreal / der.De0, g.webmax, tm, (g.n_units == 0).astype(jnp.float32),
+        ], axis=-1) * tm[:, None]
+        later = (jnp.arange(self.N) >= state.step) & scen.unit_mask
+        unassigned = jnp.sum(jnp.where(later, der.Z, 0.0))
+        nreal = jnp.maximum(scen.unit_mask.sum(), 1)
+        unit = jnp.concatenate([
+            jax.nn.one_hot(ut, 4),
+            jnp.stack([der.Z[i] / jnp.maximum(der.S0 / nreal, 1e-6), der.Im[i] / 6.0, der.Df[i] / 4.0,
+                       (scen.day == 1).astype(jnp.float32), state.step / nreal, unassigned / der.S0,
+                       jnp.sum(need) / der.S0, scen.unit_mask[i].astype(jnp.float32)]),
+        ])
+        reserve = jnp.stack([jnp.zeros(()), der.Z[i] / jnp.maximum(unassigned, 1e-6)])
+        return Observation(unit=unit, targets=tgt, options=optf, reserve=reserve, action_mask=mask)
+
+
+def initial_J(params: Params, scen: Scenario) -> chex.Array:
+    """``J`` of the all-reserve plan: the constant by which an episode's return differs from ``-J``."""
+    return params.lam * params.z_min * jnp.sum(scen.target_mask.astype(jnp.float32))
+
+
+def make_env_data(scen: Scenario, params: Params) -> EnvData:
+    from wta_jax.model import derive_set
+
+    return EnvData(scen=scen, der=derive_set(scen, params))

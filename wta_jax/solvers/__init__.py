@@ -1,0 +1,96 @@
+"""Solvers: ``exact``, ``ga``, ``greedy``, ``local``, ``random``. One entry point, :func:`solve`.
+
+Every solver returns one plan per scenario (``target [S, N]``, ``path [S, N]``); the heuristics return a
+feasible plan whenever they find one, ``exact`` returns the optimum or marks the scenario as having none.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wta_jax.env import EnvData
+from wta_jax.model import cost_set
+from wta_jax.params import Params
+from wta_jax.solvers.exact import MAX_UNITS, TooLargeError, solve_exact
+
+METHODS = ("exact", "ga", "greedy", "local", "random")
+
+
+@dataclasses.dataclass
+class SolveResult:
+    target: np.ndarray  # [S, N] int32, -1 reserve
+    path: np.ndarray  # [S, N] int32
+    found: np.ndarray  # [S] bool: exact found a feasible plan / heuristic plan is feasible
+    seconds_per_scenario: float
+    optimum: np.ndarray | None = None  # [S] J* from exact (inf where none)
+
+
+def _numpy_scenario(data: EnvData, s: int) -> dict:
+    out = {f.name: np.asarray(getattr(data.der, f.name)[s]) for f in dataclasses.fields(data.der)}
+    for name in ("unit_type", "target_fp", "unit_mask", "target_mask"):
+        out[name] = np.asarray(getattr(data.scen, name)[s])
+    return out
+
+
+def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: float | None = None,
+          samples: int = 1, chains: int = 32, steps: int = 2000, population: int = 128,
+          generations: int = 200, batch: int = 256) -> SolveResult:
+    """Solve every scenario of ``data`` with ``method``.
+
+    ``time_limit`` (seconds per scenario) bounds the heuristics: ``local`` and ``ga`` run in rounds and stop
+    starting new rounds once the budget of the batch is spent.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    s_count = data.num_scenarios
+    t0 = time.perf_counter()
+    if method == "exact":
+        n_real = int(np.asarray(data.scen.unit_mask).sum(axis=1).max())
+        if n_real > MAX_UNITS:
+            raise TooLargeError(f"exact handles at most {MAX_UNITS} units; this set has {n_real}. Use --method local")
+        n = data.scen.unit_type.shape[1]
+        target = np.full((s_count, n), -1, np.int32)
+        path = np.zeros((s_count, n), np.int32)
+        found = np.zeros(s_count, bool)
+        opt = np.full(s_count, np.inf)
+        for s in range(s_count):
+            res = solve_exact(_numpy_scenario(data, s), p)
+            if res is not None:
+                target[s], path[s], opt[s] = res
+                found[s] = True
+        return SolveResult(target, path, found, (time.perf_counter() - t0) / s_count, opt)
+    from wta_jax.solvers.ga import ga_set
+    from wta_jax.solvers.search import greedy_set, local_set, random_set
+
+    key = jax.random.PRNGKey(seed)
+    ts, qs = [], []
+    for start in range(0, s_count, batch):
+        idx = jnp.arange(start, min(start + batch, s_count))
+        tb0 = time.perf_counter()
+        budget = None if time_limit is None else time_limit * idx.shape[0]
+        key, k1 = jax.random.split(key)
+        if method == "random":
+            t, q = random_set(p, data, idx, k1, samples)
+        else:
+            t, q = greedy_set(p, data, idx, True)
+            if method in ("local", "ga"):
+                rounds = 0
+                while True:
+                    key, k2 = jax.random.split(key)
+                    if method == "local":
+                        t, q = local_set(p, data, idx, t, q, k2, chains, steps)
+                    else:
+                        t, q = ga_set(p, data, idx, t, q, k2, population, generations)
+                    rounds += 1
+                    spent = time.perf_counter() - tb0
+                    if budget is None or spent * (rounds + 1) / rounds > budget:
+                        break
+        ts.append(np.asarray(t))
+        qs.append(np.asarray(q))
+    target, path = np.concatenate(ts), np.concatenate(qs)
+    fig = cost_set(data.scen, data.der, p, jnp.asarray(target), jnp.asarray(path))
+    return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
