@@ -152,3 +152,78 @@ def bench_model(count: int, seed: int) -> dict:
     out["peak_rss_mib"] = round(peak_rss_mib(), 1)
     print(f"peak memory {out['peak_rss_mib']:.0f} MiB")
     return out
+
+
+def matmul_rate(n: int = 2048) -> float:
+    """Measured dense float32 matrix-multiply rate of the default device, FLOP/s."""
+    import jax
+    import jax.numpy as jnp
+
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    return 2.0 * n ** 3 / _timeit(f, a, repeat=5)
+
+
+def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -> dict:
+    """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size."""
+    import jax
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.run import Trainer
+    from wta_jax.train import TrainConfig, make_parts
+
+    d = _bench_set("s1", 100, seed)
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    rate = matmul_rate()
+    out = {"device": str(jax.devices()[0]), "matmul_flops": rate, "runs": []}
+    print(f"float32 matmul rate: {rate / 1e9:.1f} GFLOP/s ({jax.devices()[0]})")
+    for e in env_counts:
+        cfg = TrainConfig(num_envs=e, updates=updates)
+        trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
+        t0 = time.perf_counter()
+        runner = trainer.init()
+        runner, m = trainer.run_chunk(runner)
+        jax.block_until_ready(m)
+        first = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        runner, m = trainer.run_chunk(runner)
+        jax.block_until_ready(m)
+        sec = time.perf_counter() - t1
+        steps = cfg.num_steps * e * updates
+        init, update = make_parts(cfg, p)
+        one = jax.tree_util.tree_map(lambda x: x[0], runner)
+        flops = jax.jit(update).lower(one, data).compile().cost_analysis()
+        flops = (flops[0] if isinstance(flops, list) else flops).get("flops", float("nan"))
+        per_step = flops / (cfg.num_steps * e)
+        row = {"num_envs": e, "env_steps_per_second": steps / sec, "first_chunk_seconds": first,
+               "compile_seconds_estimate": first - sec, "flops_per_env_step": per_step,
+               "matmul_share": per_step * steps / sec / rate, "peak_rss_mib": peak_rss_mib()}
+        out["runs"].append(row)
+        print(f"num_envs {e:5d}: {steps / sec:9,.0f} env steps/s (rollout + update + NPE), compile ~"
+              f"{first - sec:5.1f} s, {per_step / 1e6:6.2f} MFLOP per env step (XLA cost analysis), "
+              f"{100 * row['matmul_share']:5.1f} % of the matmul rate, peak memory {row['peak_rss_mib']:.0f} MiB")
+    # Inference: greedy planning, batched.
+    from wta_jax.plan import Policy, plan_set
+
+    cfg = TrainConfig()
+    trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=1)
+    params = jax.tree_util.tree_map(lambda x: x[0], trainer.init().params)
+    big = jax.tree_util.tree_map(lambda x: jnp_repeat(x, 40), data)  # 4,000 scenarios
+    policy = Policy(cfg, params)
+    plan_set(policy, p, big, 0)
+    t = time.perf_counter()
+    plan_set(policy, p, big, 0)
+    sec = time.perf_counter() - t
+    out["plan_scenarios_per_second"] = big.num_scenarios / sec
+    print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second (batch "
+          f"{big.num_scenarios}, compile excluded)")
+    return out
+
+
+def jnp_repeat(x, times: int):
+    import jax.numpy as jnp
+
+    return jnp.concatenate([x] * times, axis=0)

@@ -114,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (cls, _, helptext, with_params) in COMMANDS.items():
         p = sub.add_parser(name, help=helptext, description=helptext)
         add_config_args(p, cls)
+        for extra in getattr(cls, "extra_configs", ()):
+            add_config_args(p, extra)
         if with_params:
             add_param_args(p)
     return parser

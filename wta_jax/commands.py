@@ -7,6 +7,7 @@ import json
 import sys
 
 from wta_jax.cli import COMMANDS, _f
+from wta_jax.train_config import TrainConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,3 +97,172 @@ def cmd_solve(cfg: SolveConfig, args: argparse.Namespace) -> int:
 
 COMMANDS["eval"] = (EvalConfig, cmd_eval, "score plans: J, T, M, S, De, V, feasible, path length, makespan", False)
 COMMANDS["solve"] = (SolveConfig, cmd_solve, "plan with exact, ga, greedy, local or random", False)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+    family: str = _f("s1", "scenario family of the training set", ["s1", "s2", "s3", "s4", "s5"])
+    set: str | None = _f(None, "training set (.npz); default: prepare one on --map")
+    map: str | None = _f(None, "map for the prepared training set (default: the bundled map)")
+    count: int = _f(1000, "scenarios in the prepared training set")
+    set_seed: int = _f(0, "seed of the prepared training set")
+    seeds: int = _f(1, "independent training seeds, vmapped in one program")
+    seed: int = _f(0, "base random seed")
+    out: str = _f("checkpoints/run", "run folder")
+    resume: bool = _f(False, "continue from the last checkpoint in --out")
+    chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
+    distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
+
+    extra_configs = (TrainConfig,)  # every TrainConfig field is a --option of `wta train` too
+
+
+def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
+    import os
+
+    from wta_jax.config import config_from_args
+
+    train_cfg = config_from_args(TrainConfig, args)
+    set_path = cfg.set
+    record = {}
+    if set_path is None:
+        # Prepare the training set before JAX starts its threads (the workers are forked).
+        from preprocessing.scenarios import generate_set, load_map, write_set
+        from wta_jax.params import Params
+
+        os.makedirs(cfg.out, exist_ok=True)
+        set_path = os.path.join(cfg.out, f"train_{cfg.family}_{cfg.count}_{cfg.set_seed}.npz")
+        if not os.path.exists(set_path):
+            params = Params().to_dict()
+            ctx = load_map(cfg.map, params)
+            write_set(set_path, generate_set(ctx, cfg.family, cfg.count, cfg.set_seed, params,
+                                             workers=os.cpu_count() or 1))
+        record["prepared_set"] = {"map": cfg.map or "bundled", "family": cfg.family, "count": cfg.count,
+                                  "seed": cfg.set_seed}
+    import jax
+
+    if cfg.distributed:
+        jax.distributed.initialize()
+    from wta_jax.env import make_env_data
+    from wta_jax.io import load_set, set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.run import train_run
+
+    data = load_set(set_path)
+    params = set_params(data)
+    record["train_set"] = os.path.abspath(set_path)
+    env_data = make_env_data(scenarios_from_set(data), params)
+    summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
+                        resume=cfg.resume, record=record)
+    print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps in {summary['seconds']:.0f} s; "
+          f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanConfig:
+    params: str = _f("checkpoints/run/params.msgpack", "exported parameters")
+    set: str = _f("scenarios.npz", "scenario set (.npz)")
+    out: str = _f("plans.json", "output plan file (JSON)")
+    samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
+    seed: int = _f(0, "sampling seed")
+
+
+def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
+    import time
+
+    import jax
+    import numpy as np
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import arrays_to_plans, load_set, set_params, write_plans
+    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.plan import load_policy, plan_set
+
+    policy = load_policy(cfg.params)
+    data = load_set(cfg.set)
+    p = set_params(data)
+    env_data = make_env_data(scenarios_from_set(data), p)
+    t0 = time.perf_counter()
+    target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed))
+    dt = time.perf_counter() - t0
+    fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
+    write_plans(cfg.out, arrays_to_plans(target, path))
+    s = target.shape[0]
+    print(f"planned {s} scenarios ({'greedy' if cfg.samples == 0 else f'best of {cfg.samples} samples'}) in "
+          f"{dt:.2f} s, {1000 * dt / s:.2f} ms per scenario (compile included); mean J "
+          f"{float(np.mean(fig.J)):.4f}, feasible {float(np.mean(fig.feasible)):.1%}; wrote {cfg.out}")
+    return 0
+
+
+COMMANDS["train"] = (TrainCommand, cmd_train, "train GSPPO (or an ablation) on a scenario set", False)
+COMMANDS["plan"] = (PlanConfig, cmd_plan, "plan with a trained policy (greedy or sampled)", False)
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoConfig:
+    out: str = _f("demo", "folder for the demo's files")
+    map: str | None = _f(None, "map (default: the bundled Helsinki map)")
+    train_count: int = _f(200, "training scenarios (s1)")
+    test_count: int = _f(32, "held-out scenarios (s1, another seed)")
+    updates: int = _f(40, "PPO updates")
+    num_envs: int = _f(256, "environments")
+    samples: int = _f(16, "sampled rollouts per scenario for the sampled plan")
+
+
+def cmd_demo(cfg: DemoConfig, args: argparse.Namespace) -> int:
+    """The main job in miniature: prepare, train, plan, compare with exact, render."""
+    import os
+
+    from preprocessing.scenarios import generate_set, load_map, write_set
+    from wta_jax.params import Params
+
+    os.makedirs(cfg.out, exist_ok=True)
+    params = Params().to_dict()
+    ctx = load_map(cfg.map, params)
+    paths = {}
+    for name, count, seed in (("train", cfg.train_count, 0), ("test", cfg.test_count, 1)):
+        paths[name] = os.path.join(cfg.out, f"{name}.npz")
+        if not os.path.exists(paths[name]):
+            write_set(paths[name], generate_set(ctx, "s1", count, seed, params, workers=os.cpu_count() or 1))
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import arrays_to_plans, load_set, set_params, write_plans
+    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.plan import load_policy, plan_set
+    from wta_jax.render import render_scenario
+    from wta_jax.run import train_run
+    from wta_jax.solvers import solve
+
+    train = load_set(paths["train"])
+    p = set_params(train)
+    run_dir = os.path.join(cfg.out, "run")
+    train_run(TrainConfig(updates=cfg.updates, num_envs=cfg.num_envs), p,
+              make_env_data(scenarios_from_set(train), p), run_dir, chunk=10, record={"train_set": paths["train"]})
+    test = load_set(paths["test"])
+    data = make_env_data(scenarios_from_set(test), p)
+    exact = solve("exact", p, data)
+    write_plans(os.path.join(cfg.out, "plans_exact.json"), arrays_to_plans(exact.target, exact.path))
+    policy = load_policy(os.path.join(run_dir, "params.msgpack"))
+    print(f"held-out s1 scenarios: {data.num_scenarios}; exact {exact.seconds_per_scenario * 1000:.0f} ms per scenario")
+    for label, s in (("greedy", 0), (f"best of {cfg.samples}", cfg.samples)):
+        t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(0))
+        f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
+        J, feas = np.asarray(f.J), np.asarray(f.feasible)
+        ok = feas & exact.found
+        gap = J[ok] / exact.optimum[ok] - 1.0
+        name = "plans_greedy.json" if s == 0 else "plans_sampled.json"
+        write_plans(os.path.join(cfg.out, name), arrays_to_plans(t, q))
+        print(f"policy, {label:12s}: feasible {feas.mean():6.1%}, mean gap to exact {100 * gap.mean():6.2f} %")
+    plans = arrays_to_plans(t, q)
+    render_scenario(test, 0, os.path.join(cfg.out, "plan.png"), plan=plans[0],
+                    title="held-out scenario 0: the policy's plan (best of samples)")
+    print(f"wrote {cfg.out}/: train.npz, test.npz, run/ (params.msgpack, metrics.csv, learning_curve.png), "
+          f"plans_*.json, plan.png")
+    return 0
+
+
+COMMANDS["demo"] = (DemoConfig, cmd_demo, "the main job in miniature: prep, train, plan, compare with exact, render",
+                    False)

@@ -27,6 +27,7 @@ not depend on them):
   target would then be covered, the path's rank ``k / L``, and the action mask.
 * ``reserve [R]`` -- the reserve option: change of ``J`` (always 0) and the unit's share of unassigned force.
 * ``action_mask [1 + K L]`` -- legal actions.
+* ``J_now []`` -- ``J`` of the plan so far: the return still to come is ``J_now - J_final``.
 """
 from __future__ import annotations
 
@@ -52,6 +53,7 @@ class Observation(NamedTuple):
     options: chex.Array  # [K, L, O]
     reserve: chex.Array  # [R]
     action_mask: chex.Array  # [1 + K * L] bool
+    J_now: chex.Array  # [] J of the plan so far (the return to go is J_now - J_final)
 
 
 @struct.dataclass
@@ -98,20 +100,29 @@ class AssignmentEnv:
         return self.reset_to(index)
 
     def reset_to(self, index: chex.Array) -> tuple[State, Observation]:
+        state = self.reset_state(index)
+        return state, self.observe(state)
+
+    def reset_state(self, index: chex.Array) -> State:
+        """The start state of scenario ``index`` (no observation: see :meth:`observe`)."""
         scen = jax.tree_util.tree_map(lambda x: x[index], self.data.scen)
         der = jax.tree_util.tree_map(lambda x: x[index], self.data.der)
         target = jnp.full((self.N,), -1, jnp.int32)
         path = jnp.zeros((self.N,), jnp.int32)
         fig = figures_from_groups(scen, der, group_stats(scen, der, target, path), self.params)
-        state = State(index=jnp.asarray(index, jnp.int32), step=jnp.zeros((), jnp.int32), target=target,
-                      path=path, J=fig.J, scen=scen, der=der)
-        return state, self.observe(state)
+        return State(index=jnp.asarray(index, jnp.int32), step=jnp.zeros((), jnp.int32), target=target,
+                     path=path, J=fig.J, scen=scen, der=der)
 
     def step(self, state: State, action: chex.Array) -> tuple[State, Observation, chex.Array, chex.Array, StepInfo]:
         """Assign the current unit. Returns ``(state, observation, reward, done, info)``.
 
         An illegal action is taken as reserve (the policy never samples one: its logits are masked).
         """
+        new, reward, done, info = self.step_state(state, action)
+        return new, self.observe(new), reward, done, info
+
+    def step_state(self, state: State, action: chex.Array) -> tuple[State, chex.Array, chex.Array, StepInfo]:
+        """:meth:`step` without the observation (for auto-reset: observe once, after choosing the state)."""
         mask = self.action_mask(state)
         action = jnp.where(mask[action], action, 0)
         j = jnp.where(action > 0, (action - 1) // self.L, -1)
@@ -124,7 +135,7 @@ class AssignmentEnv:
         new = state.replace(step=i + 1, target=target, path=path, J=fig.J)
         done = new.step >= self.N
         reward = state.J - fig.J
-        return new, self.observe(new), reward, done, StepInfo(figures=fig, index=state.index)
+        return new, reward, done, StepInfo(figures=fig, index=state.index)
 
     # ------------------------------------------------------------------ observation
     def action_mask(self, state: State) -> chex.Array:
@@ -204,7 +215,7 @@ class AssignmentEnv:
                        jnp.sum(need) / der.S0, scen.unit_mask[i].astype(jnp.float32)]),
         ])
         reserve = jnp.stack([jnp.zeros(()), der.Z[i] / jnp.maximum(unassigned, 1e-6)])
-        return Observation(unit=unit, targets=tgt, options=optf, reserve=reserve, action_mask=mask)
+        return Observation(unit=unit, targets=tgt, options=optf, reserve=reserve, action_mask=mask, J_now=state.J)
 
 
 def initial_J(params: Params, scen: Scenario) -> chex.Array:

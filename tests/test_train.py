@@ -1,0 +1,204 @@
+"""GSPPO training: learning, NPE, EHR resets, masks, resume, export, variants, sharding."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wta_jax.env import AssignmentEnv, make_env_data
+from wta_jax.io import set_params
+from wta_jax.model import cost_set, scenarios_from_set
+from wta_jax.networks import ActorCritic
+from wta_jax.npe import npe
+from wta_jax.plan import Policy, export_policy, load_policy, plan_set
+from wta_jax.run import Trainer, train_run
+from wta_jax.train import TrainConfig, make_parts
+
+TINY = dict(num_envs=16, num_steps=8, seq_len=4, update_epochs=2, num_minibatches=2, hidden=16)
+
+
+@pytest.fixture(scope="module")
+def small(zug_set):
+    p = set_params(zug_set)
+    return p, make_env_data(scenarios_from_set(zug_set), p)
+
+
+def greedy_mean_J(cfg, params, p, data):
+    t, q = plan_set(Policy(cfg, params), p, data, samples=0)
+    return float(np.mean(cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q)).J))
+
+
+def test_tiny_training_improves_mean_return(small):
+    p, data = small
+    cfg = TrainConfig(updates=40, lr_start=3e-3, lr_end=1e-3, **TINY)
+    init, update = make_parts(cfg, p)
+    runner = jax.jit(init)(jax.random.PRNGKey(0), data)
+    before = greedy_mean_J(cfg, runner.params, p, data)
+    run = jax.jit(lambda r, d: jax.lax.scan(lambda rr, _: update(rr, d), r, None, cfg.updates))
+    runner, metrics = run(runner, data)
+    after = greedy_mean_J(cfg, runner.params, p, data)
+    chex.assert_shape(metrics["mean_return"], (cfg.updates,))  # per-update summaries only
+    assert np.all(np.isfinite(np.asarray(metrics["value_loss"])))
+    assert after < before - 0.01, (before, after)
+    rets = np.asarray(metrics["mean_return"])
+    assert rets[-10:].mean() > rets[:10].mean()
+
+
+def _params(cfg, key, data, p):
+    env = AssignmentEnv(p, data)
+    obs = jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(1)))
+    net = cfg.network()
+    return net.init(key, net.initial_carry(1), obs, jnp.ones((1,), bool)), net, obs
+
+
+def test_npe_beta_zero_is_identity_and_one_is_fresh(small):
+    p, data = small
+    cfg = TrainConfig(**TINY)
+    params, _, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
+    fresh, _, _ = _params(cfg, jax.random.PRNGKey(1), data, p)
+    same = npe(params, fresh, {"encoder": 0.0, "policy": 0.0, "value": 0.0})
+    chex.assert_trees_all_equal(same, params)
+    new = npe(params, fresh, {"encoder": 1.0, "policy": 1.0, "value": 1.0})
+    chex.assert_trees_all_close(new, fresh)
+    half = npe(params, fresh, {"encoder": 0.0, "policy": 1.0, "value": 0.0})
+    chex.assert_trees_all_equal(half["params"]["encoder"], params["params"]["encoder"])
+    chex.assert_trees_all_close(half["params"]["policy"], fresh["params"]["policy"])
+
+
+def test_ehr_state_resets_at_episode_start(small):
+    p, data = small
+    cfg = TrainConfig(**TINY)
+    params, net, obs = _params(cfg, jax.random.PRNGKey(0), data, p)
+    h_random = jax.random.normal(jax.random.PRNGKey(3), (1, cfg.hidden))
+    h1, logits1, v1 = net.apply(params, h_random, obs, jnp.ones((1,), bool))
+    h0, logits0, v0 = net.apply(params, jnp.zeros((1, cfg.hidden)), obs, jnp.ones((1,), bool))
+    chex.assert_trees_all_close((h1, logits1, v1), (h0, logits0, v0))
+    h2, logits2, _ = net.apply(params, h_random, obs, jnp.zeros((1,), bool))
+    assert not np.allclose(np.asarray(h2), np.asarray(h0))  # without a reset the history matters
+
+
+def test_masked_actions_are_never_sampled(small):
+    p, data = small
+    cfg = TrainConfig(**TINY)
+    params, net, obs = _params(cfg, jax.random.PRNGKey(0), data, p)
+    mask = np.array(jax.random.bernoulli(jax.random.PRNGKey(1), 0.3, obs.action_mask.shape))
+    mask[:, 0] = True
+    obs = obs._replace(action_mask=jnp.asarray(mask))
+    _, logits, _ = net.apply(params, net.initial_carry(1), obs, jnp.ones((1,), bool))
+    samples = jax.random.categorical(jax.random.PRNGKey(0), logits[0], shape=(20000,))
+    assert mask[0][np.asarray(samples)].all() and (~mask[0]).sum() > 5
+    t, q = plan_set(Policy(cfg, params), p, data, samples=32)
+    allowed = np.asarray(data.der.allowed)
+    for s in range(t.shape[0]):
+        for i in range(t.shape[1]):
+            if t[s, i] >= 0:
+                assert allowed[s, i, t[s, i], q[s, i]]
+
+
+def test_resume_equals_uninterrupted(small, tmp_path):
+    p, data = small
+    cfg = TrainConfig(updates=4, **TINY)
+    a, b = str(tmp_path / "a"), str(tmp_path / "b")
+    train_run(cfg, p, data, a, chunk=2, stream=open(os.devnull, "w"))
+    train_run(cfg, p, data, b, chunk=2, max_chunks=1, stream=open(os.devnull, "w"))  # interrupted
+    assert not os.path.exists(os.path.join(b, "params.msgpack"))
+    train_run(cfg, p, data, b, chunk=2, resume=True, stream=open(os.devnull, "w"))
+    pa, pb = load_policy(os.path.join(a, "params.msgpack")), load_policy(os.path.join(b, "params.msgpack"))
+    chex.assert_trees_all_equal(pa.params, pb.params)
+    with open(os.path.join(a, "metrics.csv")) as fa, open(os.path.join(b, "metrics.csv")) as fb:
+        assert fa.read() == fb.read()
+    meta = json.load(open(os.path.join(a, "config.json")))
+    assert meta["train_config"]["updates"] == 4 and "jax" in meta["versions"]
+    assert open(os.path.join(a, "learning_curve.png"), "rb").read(4) == b"\x89PNG"
+
+
+def test_resume_without_checkpoint_is_a_clear_error(small, tmp_path):
+    p, data = small
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train_run(TrainConfig(updates=2, **TINY), p, data, str(tmp_path / "none"), chunk=2, resume=True)
+
+
+def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
+    p, data = small
+    cfg = TrainConfig(**TINY)
+    params, _, _ = _params(cfg, jax.random.PRNGKey(5), data, p)
+    f = str(tmp_path / "params.msgpack")
+    export_policy(f, cfg, params)
+    loaded = load_policy(f)
+    assert loaded.config == cfg
+    key = jax.random.PRNGKey(9)
+    for samples in (0, 8):
+        t1, q1 = plan_set(Policy(cfg, params), p, data, samples, key)
+        t2, q2 = plan_set(loaded, p, data, samples, key)
+        np.testing.assert_array_equal(t1, t2)
+        np.testing.assert_array_equal(q1, q2)
+    (tmp_path / "junk.msgpack").write_bytes(b"not a policy")
+    with pytest.raises(ValueError, match="parameter file"):
+        load_policy(str(tmp_path / "junk.msgpack"))
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(str(tmp_path / "missing.msgpack"))
+
+
+def test_variants_differ_only_in_configuration(small):
+    p, data = small
+    trees = {}
+    for algo in ("gsppo", "ppo", "ppo-ehr", "ppo-npe"):
+        cfg = TrainConfig(algo=algo, **TINY)
+        params, _, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
+        trees[algo] = params["params"]
+        assert set(params["params"]) == {"encoder", "policy", "value"}
+        assert ("ehr" in params["params"]["encoder"]) == cfg.recurrent
+        assert bool(cfg.npe_betas) == (algo in ("gsppo", "ppo-npe"))
+    chex.assert_trees_all_equal_shapes(trees["gsppo"], trees["ppo-ehr"])
+    chex.assert_trees_all_equal_shapes(trees["ppo"], trees["ppo-npe"])
+    chex.assert_trees_all_equal_shapes(trees["gsppo"]["policy"], trees["ppo"]["policy"])
+
+
+def test_seeds_are_vmapped_and_independent(small):
+    p, data = small
+    trainer = Trainer(TrainConfig(updates=2, **TINY), p, data, seeds=2, chunk=2)
+    runner, metrics = trainer.run_chunk(trainer.init())
+    chex.assert_shape(metrics["mean_return"], (2, 2))
+    leaf = jax.tree_util.tree_leaves(runner.params)[0]
+    assert not np.allclose(np.asarray(leaf[0]), np.asarray(leaf[1]))
+
+
+SHARD_SCRIPT = r"""
+import sys, numpy as np, jax
+sys.path.insert(0, sys.argv[1])
+from reference import random_scenario_arrays, stack
+from wta_jax.env import make_env_data
+from wta_jax.model import scenarios_from_set
+from wta_jax.params import Params
+from wta_jax.run import Trainer
+from wta_jax.train import TrainConfig
+assert len(jax.devices()) == 2, jax.devices()
+rng = np.random.default_rng(0)
+data = stack([random_scenario_arrays(rng, 4, 2, 3) for _ in range(4)])
+p = Params()
+env_data = make_env_data(scenarios_from_set(data), p)
+t = Trainer(TrainConfig(updates=2, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
+                        hidden=16), p, env_data, seeds=1, chunk=2)
+runner = t.init()
+assert len(runner.h.sharding.device_set) == 2
+runner, m = t.run_chunk(runner)
+assert m["value_loss"].shape == (1, 2) and np.isfinite(np.asarray(m["value_loss"])).all()
+assert np.isfinite(np.asarray(m["actor_loss"])).all()
+print("OK", runner.h.shape)
+"""
+
+
+def test_two_cpu_devices_shard_the_env_batch():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    here = os.path.dirname(os.path.abspath(__file__))
+    out = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, here], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "OK (1, 16, 16)" in out.stdout

@@ -1,0 +1,122 @@
+"""Decoding a trained policy into plans: greedy, or the best of sampled rollouts; batched over scenarios.
+
+Exported parameters (``params.msgpack``) hold the network's parameters with the training config and the
+model constants, so planning needs no training state.
+
+Example:
+    >>> policy = load_policy("checkpoints/run/params.msgpack")          # doctest: +SKIP
+    >>> target, path = plan_set(policy, env_data, samples=64, key=key)  # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from wta_jax.env import AssignmentEnv, EnvData
+from wta_jax.io import WtaFileError, atomic_write_bytes
+from wta_jax.model import cost
+from wta_jax.params import Params
+from wta_jax.train import TrainConfig
+
+FORMAT = "wta-jax-policy-v1"
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    config: TrainConfig
+    params: Any  # the network's parameter tree
+
+    @property
+    def network(self):
+        return self.config.network()
+
+
+def export_policy(path: str, config: TrainConfig, params: Any, extra: dict | None = None) -> None:
+    """Write ``params.msgpack``: parameters, training config and provenance, readable without training code."""
+    blob = {"format": FORMAT, "train_config": json.dumps(dataclasses.asdict(config)),
+            "extra": json.dumps(extra or {}), "params": serialization.to_state_dict(jax.device_get(params))}
+    atomic_write_bytes(path, serialization.msgpack_serialize(blob))
+
+
+def load_policy(path: str) -> Policy:
+    if not os.path.exists(path):
+        raise WtaFileError(f"parameter file {path} does not exist")
+    try:
+        with open(path, "rb") as fh:
+            blob = serialization.msgpack_restore(fh.read())
+    except Exception as exc:  # msgpack raises several kinds for damaged files
+        raise WtaFileError(f"cannot read parameter file {path}: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
+    cfg = TrainConfig(**json.loads(blob["train_config"]))
+    return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
+
+
+def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
+                   greedy: bool) -> tuple[chex.Array, chex.Array]:
+    """Episodes on scenarios ``index [B]`` with the policy: ``target, path [B, N]``."""
+    env = AssignmentEnv(p, data)
+    net = policy.network
+    b = index.shape[0]
+    states = jax.vmap(env.reset_state)(index)
+    obs = jax.vmap(env.observe)(states)
+
+    def body(carry, xs):
+        states, obs, h = carry
+        k, t = xs
+        h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
+        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(k, logits)
+        states, _, _, _ = jax.vmap(env.step_state)(states, action)
+        return (states, jax.vmap(env.observe)(states), h), None
+
+    (states, _, _), _ = jax.lax.scan(body, (states, obs, net.initial_carry(b)),
+                                     (jax.random.split(key, env.N), jnp.arange(env.N)))
+    return states.target, states.path
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 4))
+def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key):
+    policy = Policy(policy_cfg, params)
+    t, q = rollout_policy(policy, p, data, index, key, greedy=True)
+    if samples == 0:
+        return t, q
+    b, n = t.shape
+    rep = jnp.repeat(index, samples)
+    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False)
+    ts = jnp.concatenate([t[:, None], ts.reshape(b, samples, n)], 1)  # the greedy plan is candidate 0
+    qs = jnp.concatenate([q[:, None], qs.reshape(b, samples, n)], 1)
+
+    def score(i, tt, qq):
+        scen = jax.tree_util.tree_map(lambda x: x[i], data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[i], data.der)
+        f = jax.vmap(lambda a, c: cost(scen, der, p, a, c))(tt, qq)
+        return jnp.argmin(f.J + jnp.where(f.feasible, 0.0, 1e6))
+
+    best = jax.vmap(score)(index, ts, qs)
+    return ts[jnp.arange(b), best], qs[jnp.arange(b), best]
+
+
+def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
+             batch: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+    """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
+    the greedy plan and ``samples`` sampled rollouts."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    s = data.num_scenarios
+    batch = max(1, batch // max(samples, 1))
+    ts, qs = [], []
+    for start in range(0, s, batch):
+        idx = jnp.arange(start, min(start + batch, s))
+        key, k = jax.random.split(key)
+        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k)
+        ts.append(np.asarray(t))
+        qs.append(np.asarray(q))
+    return np.concatenate(ts), np.concatenate(qs)

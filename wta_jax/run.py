@@ -1,0 +1,237 @@
+"""The training driver behind ``wta train``: seeds vmapped, the env batch sharded over devices, chunks of the
+jitted update scan with progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export.
+
+The compiled program is :func:`wta_jax.train.make_parts`' update, scanned ``chunk`` updates at a time (the
+whole training when ``chunk >= updates``); between chunks the driver prints progress and checkpoints. Every
+chunk has the same length, so a run resumed from a checkpoint executes exactly the same programs on exactly
+the same state as an uninterrupted one.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from wta_jax.env import EnvData
+from wta_jax.io import atomic_write_text
+from wta_jax.params import Params
+from wta_jax.plan import export_policy
+from wta_jax.train import RunnerState, TrainConfig, make_parts
+
+METRIC_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share",
+                  "entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef")
+
+
+def versions() -> dict[str, str]:
+    import chex
+    import flax
+    import optax
+    import orbax.checkpoint
+
+    return {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jax.lib.__version__
+            if hasattr(jax.lib, "__version__") else jax.__version__, "flax": flax.__version__,
+            "optax": optax.__version__, "chex": chex.__version__, "orbax": orbax.checkpoint.__version__,
+            "numpy": np.__version__, "devices": [str(d) for d in jax.devices()]}
+
+
+def shard_runner(runner: RunnerState, seeds_axis: bool) -> RunnerState:
+    """Put the environment batch of a runner state across all devices (params and keys replicated)."""
+    devices = np.asarray(jax.devices())
+    if devices.size == 1:
+        return runner
+    mesh = Mesh(devices, ("env",))
+    lead = (None,) if seeds_axis else ()
+
+    def put(x, batched: bool):
+        spec = PartitionSpec(*lead, "env") if batched else PartitionSpec()
+        return jax.device_put(x, NamedSharding(mesh, spec))
+
+    env_part = {"env_state", "obs", "h", "last_done", "ep_return"}
+    fields = {f.name: getattr(runner, f.name) for f in dataclasses.fields(runner)}
+    out = {k: jax.tree_util.tree_map(lambda x, b=(k in env_part): put(x, b), v) for k, v in fields.items()}
+    return RunnerState(**out)
+
+
+class Trainer:
+    """Train ``seeds`` independent runs of one config on one set, in one compiled program."""
+
+    def __init__(self, cfg: TrainConfig, params_model: Params, data: EnvData, seeds: int = 1, seed: int = 0,
+                 chunk: int = 10):
+        if cfg.num_envs % len(jax.devices()):
+            raise ValueError(f"num_envs {cfg.num_envs} must be a multiple of the {len(jax.devices())} devices")
+        self.cfg, self.p, self.data, self.seeds, self.seed = cfg, params_model, data, seeds, seed
+        self.chunk = max(1, min(chunk, cfg.updates))
+        init, update = make_parts(cfg, params_model)
+
+        def run_chunk(runner, data):
+            return jax.lax.scan(lambda r, _: update(r, data), runner, None, self.chunk)
+
+        self._init = jax.jit(jax.vmap(init, (0, None)))
+        self._chunk = jax.jit(jax.vmap(run_chunk, (0, None)))
+
+    def init(self) -> RunnerState:
+        keys = jax.random.split(jax.random.PRNGKey(self.seed), self.seeds)
+        return shard_runner(self._init(keys, self.data), seeds_axis=True)
+
+    def run_chunk(self, runner: RunnerState) -> tuple[RunnerState, dict]:
+        return self._chunk(runner, self.data)
+
+
+# --------------------------------------------------------------------------------------------- checkpoints
+def _ckpt_manager(folder: str):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(os.path.abspath(folder), options=ocp.CheckpointManagerOptions(max_to_keep=2))
+
+
+def save_checkpoint(folder: str, step: int, runner: RunnerState) -> None:
+    import orbax.checkpoint as ocp
+
+    leaves = jax.tree_util.tree_leaves(runner)
+    mgr = _ckpt_manager(folder)
+    mgr.save(step, args=ocp.args.StandardSave({f"{i:05d}": np.asarray(x) for i, x in enumerate(leaves)}))
+    mgr.wait_until_finished()
+    mgr.close()
+
+
+def latest_checkpoint(folder: str) -> int | None:
+    if not os.path.isdir(folder):
+        return None
+    mgr = _ckpt_manager(folder)
+    step = mgr.latest_step()
+    mgr.close()
+    return step
+
+
+def restore_checkpoint(folder: str, step: int, like: RunnerState) -> RunnerState:
+    import orbax.checkpoint as ocp
+
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    mgr = _ckpt_manager(folder)
+    abstract = {f"{i:05d}": jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for i, x in enumerate(leaves)}
+    tree = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
+    mgr.close()
+    restored = [jnp.asarray(tree[f"{i:05d}"]) for i in range(len(leaves))]
+    for a, b in zip(restored, leaves):
+        if a.shape != np.shape(b):
+            raise ValueError(f"checkpoint in {folder} does not match this config (shape {a.shape} vs {np.shape(b)})")
+    return shard_runner(jax.tree_util.tree_unflatten(treedef, restored), seeds_axis=True)
+
+
+# --------------------------------------------------------------------------------------------- the run
+def _rows(metrics: dict, seeds: int) -> list[dict]:
+    m = {k: np.asarray(v) for k, v in metrics.items()}  # [seeds, chunk]
+    out = []
+    for u in range(m["update"].shape[1]):
+        for s in range(seeds):
+            out.append({"seed": s, **{k: (int(m[k][s, u]) if k in ("update", "env_steps", "episodes")
+                                          else float(m[k][s, u])) for k in METRIC_COLUMNS if k != "seed"}})
+    return out
+
+
+def _write_csv(path: str, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(METRIC_COLUMNS))
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def _read_csv(path: str) -> list[dict]:
+    with open(path, encoding="utf-8") as fh:
+        return [{k: (int(v) if k in ("seed", "update", "env_steps", "episodes") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, seeds: int = 1, seed: int = 0,
+              chunk: int = 10, resume: bool = False, record: dict | None = None, stream=sys.stderr,
+              max_chunks: int | None = None) -> dict:
+    """Train, checkpoint every ``chunk`` updates, and leave the run's files in ``out``. Returns a summary.
+
+    ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
+    """
+    os.makedirs(out, exist_ok=True)
+    ckpt = os.path.join(out, "ckpt")
+    trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
+    meta = {"train_config": dataclasses.asdict(cfg), "params": params_model.to_dict(), "seeds": seeds,
+            "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {})}
+    config_path = os.path.join(out, "config.json")
+    rows: list[dict] = []
+    runner = trainer.init()
+    done_updates = 0
+    if resume:
+        step = latest_checkpoint(ckpt)
+        if step is None:
+            raise FileNotFoundError(f"--resume: no checkpoint in {ckpt}")
+        with open(config_path, encoding="utf-8") as fh:
+            old = json.load(fh)
+        for key in ("train_config", "params", "seeds", "seed", "chunk"):
+            if old.get(key) != json.loads(json.dumps(meta[key])):
+                raise ValueError(f"--resume: the run in {out} was made with another {key}; start a new run instead")
+        runner = restore_checkpoint(ckpt, step, runner)
+        done_updates = step
+        rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
+        print(f"resumed {out} at update {step}", file=stream)
+    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+    steps_per_update = cfg.num_steps * cfg.num_envs * seeds
+    t_start = time.perf_counter()
+    t_compile = None
+    chunks_run = 0
+    while done_updates < cfg.updates:
+        if max_chunks is not None and chunks_run >= max_chunks:
+            return {"updates": done_updates, "interrupted": True}
+        if cfg.updates - done_updates < trainer.chunk:
+            raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
+        t0 = time.perf_counter()
+        runner, metrics = trainer.run_chunk(runner)
+        jax.block_until_ready(metrics)
+        dt = time.perf_counter() - t0
+        if t_compile is None:
+            t_compile = dt
+        done_updates += trainer.chunk
+        chunks_run += 1
+        new = _rows(metrics, seeds)
+        rows.extend(new)
+        save_checkpoint(ckpt, done_updates, runner)
+        _write_csv(os.path.join(out, "metrics.csv"), rows)
+        last = [r for r in new if r["update"] == done_updates]
+        rate = steps_per_update * trainer.chunk / dt
+        left = (cfg.updates - done_updates) / trainer.chunk * dt
+        print(f"update {done_updates}/{cfg.updates} | {rate:,.0f} env steps/s | mean return "
+              f"{np.mean([r['mean_return'] for r in last]):.4f} | final J {np.mean([r['mean_final_J'] for r in last]):.4f}"
+              f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%} | entropy "
+              f"{np.mean([r['entropy'] for r in last]):.3f} | ETA {left / 60:.1f} min", file=stream, flush=True)
+    from wta_jax.render import render_curves
+
+    seed0 = [r for r in rows if r["seed"] == 0]
+    render_curves(seed0, os.path.join(out, "learning_curve.png"),
+                  keys=("mean_final_J", "feasible_share", "entropy", "value_loss"),
+                  title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
+    # Export every seed; params.msgpack is the seed with the lowest final J over the last tenth of the updates.
+    tail = max(1, cfg.updates // 10)
+    score = [np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail])
+             for s in range(seeds)]
+    best = int(np.argmin(score))
+    for s in range(seeds):
+        params_s = jax.tree_util.tree_map(lambda x: x[s], runner.params)
+        extra = {"seed_index": s, "seed": seed, **(record or {})}
+        export_policy(os.path.join(out, f"params_seed{s}.msgpack"), cfg, params_s, extra)
+        if s == best:
+            export_policy(os.path.join(out, "params.msgpack"), cfg, params_s, extra)
+    summary = {"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update),
+               "seconds": time.perf_counter() - t_start, "first_chunk_seconds": t_compile, "best_seed": best,
+               "final_J_last_tenth": score}
+    meta["summary"] = summary
+    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+    return summary

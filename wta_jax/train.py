@@ -1,0 +1,219 @@
+"""GSPPO: the whole training as one jitted ``jax.lax.scan`` over updates (the paper's Algorithms 1-3).
+
+One update (Algorithm 3):
+
+1. learning rate and entropy bonus from their schedules (line 4);
+2. a rollout of ``num_steps`` with the environment vmapped over ``num_envs``, auto-resetting, so episodes cross
+   rollout boundaries; the EHR (GRU) state stored before each observation is consumed (Algorithm 1, line 4);
+3. advantages by GAE, bootstrapped with the EHR's final state (Algorithm 1, line 7);
+4. ``update_epochs`` of PPO-clip over minibatches of whole sequences of length ``seq_len``, re-running the
+   GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17);
+5. NPE: each parameter group shrunk towards a fresh initialisation (Algorithm 2).
+
+The variants differ only in configuration: ``gsppo`` (EHR + NPE), ``ppo`` (no recurrence, no NPE),
+``ppo-ehr`` (EHR, no NPE) and ``ppo-npe`` (NPE, no EHR).
+
+Example:
+    >>> train = make_train(TrainConfig(updates=10), Params())   # doctest: +SKIP
+    >>> runner, metrics = jax.jit(train)(jax.random.PRNGKey(0), env_data)  # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from wta_jax.env import AssignmentEnv, EnvData, Observation
+from wta_jax.npe import npe
+from wta_jax.params import Params
+from wta_jax.train_config import ALGOS, TrainConfig  # noqa: F401  (re-exported)
+
+class Transition(NamedTuple):
+    obs: Observation
+    h: chex.Array  # [E, H] EHR state before this observation was consumed
+    reset: chex.Array  # [E] this observation starts an episode
+    action: chex.Array
+    log_prob: chex.Array
+    value: chex.Array
+    reward: chex.Array
+    done: chex.Array
+    final_J: chex.Array  # J of the final plan where done
+    feasible: chex.Array
+
+
+@struct.dataclass
+class RunnerState:
+    params: Any
+    opt_state: Any
+    env_state: Any
+    obs: Observation
+    h: chex.Array  # [E, H]
+    last_done: chex.Array  # [E]: the current observation starts an episode
+    ep_return: chex.Array  # [E] return of the running episode so far
+    key: chex.PRNGKey
+    update: chex.Array  # [] int32, updates done
+
+
+def schedules(cfg: TrainConfig, update: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """Learning rate and entropy bonus of an update: linear from start to end (Algorithm 3, line 4)."""
+    frac = jnp.clip(update / jnp.maximum(cfg.updates - 1, 1), 0.0, 1.0)
+    return (cfg.lr_start + frac * (cfg.lr_end - cfg.lr_start),
+            cfg.ent_start + frac * (cfg.ent_end - cfg.ent_start))
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    """Adam with global-norm clipping; the learning rate follows :func:`schedules`, constant within an update."""
+    per_update = cfg.update_epochs * cfg.num_minibatches
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                       optax.adam(learning_rate=lambda count: schedules(cfg, count // per_update)[0], eps=1e-5))
+
+
+def gae(cfg: TrainConfig, traj: Transition, last_value: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """Generalised advantage estimates and value targets, ``[T, E]`` each."""
+
+    def body(carry, t):
+        adv, next_value = carry
+        not_done = 1.0 - t.done.astype(jnp.float32)
+        delta = t.reward + cfg.gamma * next_value * not_done - t.value
+        adv = delta + cfg.gamma * cfg.gae_lambda * not_done * adv
+        return (adv, t.value), adv
+
+    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), traj, reverse=True)
+    return adv, adv + traj.value
+
+
+def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
+    """``train(key, data) -> (runner_state, metrics)``: the whole training in one scan (jit it)."""
+    init, update = make_parts(cfg, params_model)
+
+    def train(key: chex.PRNGKey, data: EnvData):
+        runner = init(key, data)
+        return jax.lax.scan(lambda r, _: update(r, data), runner, None, cfg.updates)
+
+    return train
+
+
+def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callable]:
+    """``init(key, data) -> RunnerState`` and ``update(runner, data) -> (runner, metrics)`` (one update)."""
+    net = cfg.network()
+    tx = make_optimizer(cfg)
+    n_env = cfg.num_envs
+
+    def env_of(data: EnvData) -> AssignmentEnv:
+        return AssignmentEnv(params_model, data)
+
+    def init_params(key, obs):
+        one = jax.tree_util.tree_map(lambda x: x[:1], obs)
+        return net.init(key, net.initial_carry(1), one, jnp.ones((1,), bool))
+
+    def init(key: chex.PRNGKey, data: EnvData) -> RunnerState:
+        env = env_of(data)
+        key, k_net, k_env = jax.random.split(key, 3)
+        env_state, obs = jax.vmap(env.reset)(jax.random.split(k_env, n_env))
+        params = init_params(k_net, obs)
+        return RunnerState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs,
+                           h=net.initial_carry(n_env), last_done=jnp.ones((n_env,), bool),
+                           ep_return=jnp.zeros((n_env,)), key=key, update=jnp.zeros((), jnp.int32))
+
+    def loss_fn(params, seq: Transition, adv, targets, ent_coef):
+        """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state."""
+
+        def step(h, t):
+            h, logits, value = net.apply(params, h, t.obs, t.reset)
+            return h, (logits, value)
+
+        _, (logits, value) = jax.lax.scan(step, seq.h[0], seq)
+        logp_all = jax.nn.log_softmax(logits)
+        logp = jnp.take_along_axis(logp_all, seq.action[..., None], -1)[..., 0]
+        ratio = jnp.exp(logp - seq.log_prob)
+        a = (adv - adv.mean()) / (adv.std() + 1e-8)
+        actor = -jnp.minimum(ratio * a, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
+        v_clip = seq.value + jnp.clip(value - seq.value, -cfg.clip_eps, cfg.clip_eps)
+        critic = 0.5 * jnp.maximum((value - targets) ** 2, (v_clip - targets) ** 2).mean()
+        probs = jnp.exp(logp_all)
+        entropy = -(probs * logp_all).sum(-1).mean()
+        total = actor + cfg.vf_coef * critic - ent_coef * entropy
+        approx_kl = ((ratio - 1) - (logp - seq.log_prob)).mean()
+        return total, (actor, critic, entropy, approx_kl)
+
+    def update(runner: RunnerState, data: EnvData) -> tuple[RunnerState, dict]:
+        env = env_of(data)
+        lr, ent_coef = schedules(cfg, runner.update)
+
+        def env_step(r: RunnerState, _):
+            key, k_act, k_reset = jax.random.split(r.key, 3)
+            h, logits, value = net.apply(r.params, r.h, r.obs, r.last_done)
+            action = jax.random.categorical(k_act, logits)
+            log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
+            state, reward, done, info = jax.vmap(env.step_state)(r.env_state, action)
+            index = jax.random.randint(k_reset, (n_env,), 0, data.num_scenarios)
+            fresh = jax.vmap(env.reset_state)(index)
+            pick = lambda new, old: jnp.where(done.reshape((-1,) + (1,) * (old.ndim - 1)), new, old)  # noqa: E731
+            state = jax.tree_util.tree_map(pick, fresh, state)
+            obs = jax.vmap(env.observe)(state)  # auto-reset: one observation, of the state kept
+            ep_return = r.ep_return + reward
+            t = Transition(obs=r.obs, h=r.h, reset=r.last_done, action=action, log_prob=log_prob, value=value,
+                           reward=reward, done=done, final_J=info.figures.J, feasible=info.figures.feasible)
+            r = r.replace(env_state=state, obs=obs, h=h, last_done=done,
+                          ep_return=jnp.where(done, 0.0, ep_return), key=key)
+            return r, (t, jnp.where(done, ep_return, 0.0))
+
+        runner, (traj, ep_returns) = jax.lax.scan(env_step, runner, None, cfg.num_steps)
+        _, _, last_value = net.apply(runner.params, runner.h, runner.obs, runner.last_done)
+        adv, targets = gae(cfg, traj, last_value)
+
+        # Sequences: [T, E] -> [seq_len, E * T / seq_len]; each column one sequence.
+        n_chunks = cfg.num_steps // cfg.seq_len
+
+        def to_seq(x):
+            x = x.reshape((n_chunks, cfg.seq_len) + x.shape[1:])  # [C, seq, E, ...]
+            x = jnp.swapaxes(x, 0, 1)  # [seq, C, E, ...]
+            return x.reshape((cfg.seq_len, n_chunks * n_env) + x.shape[3:])
+
+        seqs = jax.tree_util.tree_map(to_seq, (traj, adv, targets))
+        n_seq = n_chunks * n_env
+        opt_state = runner.opt_state
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, n_seq)
+            mb = jax.tree_util.tree_map(
+                lambda x: jnp.swapaxes(jnp.take(x, perm, axis=1).reshape(
+                    (x.shape[0], cfg.num_minibatches, n_seq // cfg.num_minibatches) + x.shape[2:]), 0, 1), seqs)
+
+            def minibatch(carry, batch):
+                params, opt_state = carry
+                seq, a, tg = batch
+                grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef)
+                updates, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), aux
+
+            (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), mb)
+            return (params, opt_state), aux
+
+        key, k_epochs, k_npe = jax.random.split(runner.key, 3)
+        (params, opt_state), aux = jax.lax.scan(epoch, (runner.params, opt_state),
+                                                jax.random.split(k_epochs, cfg.update_epochs))
+        if cfg.use_npe:
+            params = npe(params, init_params(k_npe, runner.obs), cfg.npe_betas)
+        runner = runner.replace(params=params, opt_state=opt_state, key=key, update=runner.update + 1)
+        n_done = jnp.maximum(traj.done.sum(), 1)
+        actor, critic, entropy, kl = (x.mean() for x in aux)
+        metrics = {
+            "update": runner.update,
+            "env_steps": runner.update * cfg.num_steps * n_env,
+            "episodes": traj.done.sum(),
+            "mean_return": ep_returns.sum() / n_done,
+            "mean_final_J": jnp.where(traj.done, traj.final_J, 0.0).sum() / n_done,
+            "feasible_share": jnp.where(traj.done, traj.feasible, False).sum() / n_done,
+            "entropy": entropy, "actor_loss": actor, "value_loss": critic, "approx_kl": kl,
+            "lr": lr, "ent_coef": ent_coef,
+        }
+        return runner, metrics
+
+    return init, update

@@ -1,0 +1,61 @@
+"""The training configuration (a frozen dataclass; no JAX import, so the command line can read it cheaply)."""
+from __future__ import annotations
+
+import dataclasses
+
+ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
+
+
+def _f(default, help: str = "", choices=None):
+    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    algo: str = _f("gsppo", "gsppo | ppo | ppo-ehr | ppo-npe", list(ALGOS))
+    num_envs: int = _f(512, "environments stepped in parallel")
+    num_steps: int = _f(28, "rollout length per update (steps per environment)")
+    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)")
+    updates: int = _f(300, "PPO updates")
+    update_epochs: int = _f(4, "PPO epochs per update")
+    num_minibatches: int = _f(4, "minibatches per epoch")
+    gamma: float = _f(1.0, "discount (1: the return is -J up to a constant)")
+    gae_lambda: float = _f(0.95, "GAE lambda")
+    clip_eps: float = _f(0.2, "PPO clip")
+    vf_coef: float = _f(0.5, "value-loss weight")
+    ent_start: float = _f(0.02, "entropy bonus at the first update")
+    ent_end: float = _f(0.001, "entropy bonus at the last update")
+    lr_start: float = _f(1e-3, "learning rate at the first update")
+    lr_end: float = _f(1e-4, "learning rate at the last update")
+    max_grad_norm: float = _f(0.5, "gradient clipping")
+    hidden: int = _f(32, "width of every layer and of the GRU")
+    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
+    npe_policy: float = _f(1e-3, "NPE beta of the policy head")
+    npe_value: float = _f(1e-3, "NPE beta of the value head")
+
+    def __post_init__(self):
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose one of {', '.join(ALGOS)}")
+        if self.num_steps % self.seq_len:
+            raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
+        if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
+            raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+
+    @property
+    def recurrent(self) -> bool:
+        return self.algo in ("gsppo", "ppo-ehr")
+
+    @property
+    def use_npe(self) -> bool:
+        return self.algo in ("gsppo", "ppo-npe")
+
+    @property
+    def npe_betas(self) -> dict[str, float]:
+        if not self.use_npe:
+            return {}
+        return {"encoder": self.npe_encoder, "policy": self.npe_policy, "value": self.npe_value}
+
+    def network(self):
+        from wta_jax.networks import ActorCritic
+
+        return ActorCritic(hidden=self.hidden, recurrent=self.recurrent)
