@@ -51,10 +51,11 @@ def evaluate(params_path, set_path, samples, seed):
     policy = load_policy(params_path)
     out = {"set": os.path.basename(set_path), "scenarios": int(data.num_scenarios),
            "exact_seconds_per_scenario": exact.seconds_per_scenario, "exact_feasible": float(exact.found.mean())}
-    for label, s in (("greedy", 0), (f"samples{samples}", samples)):
-        plan_set(policy, p, data, s, jax.random.PRNGKey(seed))  # compile
+    for label, s, rep in (("greedy", 0, False), (f"samples{samples}", samples, False),
+                          ("greedy+repair", 0, True), (f"samples{samples}+repair", samples, True)):
+        plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)  # compile
         t0 = time.perf_counter()
-        t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(seed))
+        t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)
         sec = time.perf_counter() - t0
         f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
         J, feas = np.asarray(f.J), np.asarray(f.feasible)
@@ -85,7 +86,7 @@ def main(argv=None):
     for name, path in sets.items():
         r = evaluate(args.params, path, args.samples, args.seed)
         results[name] = r
-        for label in ("greedy", f"samples{args.samples}"):
+        for label in ("greedy", f"samples{args.samples}", "greedy+repair", f"samples{args.samples}+repair"):
             x = r[label]
             print(f"{name:32s} {label:10s} feasible {x['feasible']:6.1%}  mean gap {100 * x['mean_gap']:6.2f} %  "
                   f"median {100 * x['median_gap']:6.2f} %  p90 {100 * x['p90_gap']:6.2f} %  "

@@ -363,6 +363,10 @@ def generate_set(ctx: MapContext, family: str, count: int, seed: int, params: Ma
     bar = Progress(count, f"prep {family} on {ctx.raster.name}", unit="scen",
                    stream=sys.stderr if progress else None)
     scens: list[dict[str, Any]] = []
+    if workers > 1 and "jax" in sys.modules:
+        # Forking a process whose JAX runtime has started threads can deadlock: stay in this process.
+        print("prep: JAX is loaded in this process; drawing scenarios in one process", file=sys.stderr)
+        workers = 1
     if workers > 1 and count > 1 and "fork" in mp.get_all_start_methods():
         with mp.get_context("fork").Pool(workers) as pool:
             for s in pool.imap(_one, range(count), chunksize=max(1, min(16, count // (4 * workers)))):

@@ -12,7 +12,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from conftest import AACHEN, ZUG, px_to_m, synthetic_context
-from preprocessing.errors import MapError, PlacementError, PrepError, UnreachableError
+from preprocessing.errors import MapError, PlacementError, UnreachableError
 from preprocessing.maps import lonlat_to_utm, read_footprints, read_geojson
 from preprocessing.metrics import path_metrics, viewshed
 from preprocessing.raster import binarise
@@ -269,14 +269,23 @@ def test_family_sizes():
     assert list(FAMILIES["s1"].unit_types()) == [0, 1, 2, 2, 2, 3, 3]
 
 
-def test_same_seed_byte_identical_any_worker_count(zug_ctx, params, tmp_path):
-    a = generate_set(zug_ctx, "s1", 3, 11, params, units=3, targets=2, paths=3, progress=False, workers=1)
-    b = generate_set(zug_ctx, "s1", 3, 11, params, units=3, targets=2, paths=3, progress=False, workers=2)
-    write_set(str(tmp_path / "a.npz"), a)
-    write_set(str(tmp_path / "b.npz"), b)
-    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
-    c = generate_set(zug_ctx, "s1", 3, 12, params, units=3, targets=2, paths=3, progress=False)
-    assert not np.array_equal(a["unit_pos"], c["unit_pos"])
+def test_same_seed_byte_identical_any_worker_count(tmp_path):
+    # In fresh processes (no JAX loaded), so that two workers really fork.
+    import subprocess
+    import sys
+
+    env = dict(os.environ, WTA_CACHE_DIR=str(tmp_path / "cache"))
+    outs = []
+    for workers, seed in ((1, 11), (2, 11), (2, 12)):
+        out = tmp_path / f"w{workers}_s{seed}.npz"
+        cmd = [sys.executable, "-m", "wta_jax.cli", "prep", "--map", ZUG, "--count", "3", "--seed", str(seed),
+               "--units", "3", "--targets", "2", "--paths", "3", "--workers", str(workers), "--out", str(out)]
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert "JAX is loaded" not in res.stderr
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    assert outs[0] != outs[2]
 
 
 def test_set_format_section_7(zug_set):

@@ -15,7 +15,6 @@ import pytest
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
-from wta_jax.networks import ActorCritic
 from wta_jax.npe import npe
 from wta_jax.plan import Policy, export_policy, load_policy, plan_set
 from wta_jax.run import Trainer, train_run

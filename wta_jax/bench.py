@@ -79,6 +79,8 @@ def _timeit(fn, *args, repeat: int = 3) -> float:
 
 def bench_model(count: int, seed: int) -> dict:
     """Plans scored per second, environment steps per second, and the solver table (time, gap to exact)."""
+    sets = {fam: _bench_set(fam, count, seed) for fam in ("s1", "s2")}  # before JAX starts (forked workers)
+    sets["s5"] = _bench_set("s5", 4, seed)
     import jax
     import jax.numpy as jnp
 
@@ -88,8 +90,6 @@ def bench_model(count: int, seed: int) -> dict:
     from wta_jax.solvers import solve
 
     out: dict = {"device": str(jax.devices()[0]), "plans_per_second": {}, "solvers": {}}
-    sets = {fam: _bench_set(fam, count, seed) for fam in ("s1", "s2")}
-    sets["s5"] = _bench_set("s5", 4, seed)
     for fam in ("s1", "s5"):
         d = sets[fam]
         p = set_params(d)
@@ -166,6 +166,7 @@ def matmul_rate(n: int = 2048) -> float:
 
 def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -> dict:
     """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size."""
+    d = _bench_set("s1", 100, seed)  # before JAX starts (forked workers)
     import jax
 
     from wta_jax.env import make_env_data
@@ -174,7 +175,6 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
     from wta_jax.run import Trainer
     from wta_jax.train import TrainConfig, make_parts
 
-    d = _bench_set("s1", 100, seed)
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
     rate = matmul_rate()

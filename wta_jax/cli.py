@@ -10,13 +10,10 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Any, Callable
+from typing import Callable
 
 from wta_jax.config import add_config_args, add_param_args, config_from_args, params_from_args
-
-
-def _f(default: Any, help: str = "", choices: Any = None) -> Any:
-    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+from wta_jax.train_config import _f
 
 
 @dataclasses.dataclass(frozen=True)

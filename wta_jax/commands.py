@@ -165,6 +165,7 @@ class PlanConfig:
     out: str = _f("plans.json", "output plan file (JSON)")
     samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
     seed: int = _f(0, "sampling seed")
+    repair: bool = _f(False, "pass infeasible plans through single-move repair (feasible plans untouched)")
 
 
 def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
@@ -183,7 +184,7 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     p = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
-    target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed))
+    target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))

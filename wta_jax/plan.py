@@ -105,10 +105,27 @@ def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, sampl
     return ts[jnp.arange(b), best], qs[jnp.arange(b), best]
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _repair_batch(p: Params, data: EnvData, index, target, path):
+    from wta_jax.solvers.search import descent
+
+    def one(i, t, q):
+        scen = jax.tree_util.tree_map(lambda x: x[i], data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[i], data.der)
+        return descent(scen, der, p, t, q, repair=True)
+
+    return jax.vmap(one)(index, target, path)
+
+
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
-             batch: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = 4096, repair: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
-    the greedy plan and ``samples`` sampled rollouts."""
+    the greedy plan and ``samples`` sampled rollouts.
+
+    ``repair=True`` then passes every infeasible plan through single-move repair (violation first, stops as
+    soon as the plan is feasible; feasible plans are untouched) -- the policy's plan, made feasible where a few
+    single moves can.
+    """
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
     batch = max(1, batch // max(samples, 1))
@@ -117,6 +134,8 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
         t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k)
+        if repair:
+            t, q = _repair_batch(p, data, idx, t, q)
         ts.append(np.asarray(t))
         qs.append(np.asarray(q))
     return np.concatenate(ts), np.concatenate(qs)

@@ -16,7 +16,6 @@ import os
 import platform
 import sys
 import time
-from typing import Any
 
 import jax
 import jax.numpy as jnp

@@ -19,7 +19,6 @@ Example:
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import chex

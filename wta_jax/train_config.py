@@ -7,6 +7,7 @@ ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
 
 
 def _f(default, help: str = "", choices=None):
+    """A config field with its ``--help`` text (and choices), read by :mod:`wta_jax.config`."""
     return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
 
 
