@@ -19,13 +19,13 @@ import json
 import multiprocessing as mp
 import os
 import sys
-import tempfile
 import time
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from preprocessing.errors import MapError, PlacementError, PrepError, UnreachableError
+from preprocessing.fileio import atomic_write_bytes
 from preprocessing.graph import MapGraph, all_pairs, build_graph, round_half_up
 from preprocessing.maps import is_raster_path, read_footprints, read_raster_image
 from preprocessing.metrics import path_metrics, viewshed
@@ -142,7 +142,7 @@ def load_map(path: str | None, params: Mapping[str, Any], raster_res: float | No
                 os.makedirs(os.path.dirname(cache_file), exist_ok=True)
                 buf = io.BytesIO()
                 np.savez(buf, nodes=graph.nodes, edges=graph.edges)
-                _atomic_write_bytes(cache_file, buf.getvalue())
+                atomic_write_bytes(cache_file, buf.getvalue())
             except OSError:
                 pass  # a read-only cache folder only costs time
     t2 = time.perf_counter()
@@ -402,19 +402,6 @@ def provenance(ctx: MapContext, params: Mapping[str, Any], **extra: Any) -> dict
     }
 
 
-def _atomic_write_bytes(path: str, data: bytes) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_set(path: str, arrays: Mapping[str, np.ndarray]) -> None:
     """Write a scenario set as one compressed ``.npz``: to a temporary file beside it, then renamed.
 
@@ -425,7 +412,7 @@ def write_set(path: str, arrays: Mapping[str, np.ndarray]) -> None:
         raise PrepError(f"cannot write {path}: folder {folder} does not exist")
     buf = io.BytesIO()
     _savez_deterministic(buf, arrays)
-    _atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _savez_deterministic(fh, arrays: Mapping[str, np.ndarray]) -> None:

@@ -173,7 +173,7 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
     from wta_jax.run import Trainer
-    from wta_jax.train import TrainConfig, make_parts
+    from wta_jax.train import TrainConfig
 
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
@@ -193,17 +193,13 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
         jax.block_until_ready(m)
         sec = time.perf_counter() - t1
         steps = cfg.num_steps * e * updates
-        init, update = make_parts(cfg, p)
-        one = jax.tree_util.tree_map(lambda x: x[0], runner)
-        flops = jax.jit(update).lower(one, data).compile().cost_analysis()
-        flops = (flops[0] if isinstance(flops, list) else flops).get("flops", float("nan"))
-        per_step = flops / (cfg.num_steps * e)
+        per_step = network_flops_per_env_step(cfg, runner, e)
         row = {"num_envs": e, "env_steps_per_second": steps / sec, "first_chunk_seconds": first,
                "compile_seconds_estimate": first - sec, "flops_per_env_step": per_step,
                "matmul_share": per_step * steps / sec / rate, "peak_rss_mib": peak_rss_mib()}
         out["runs"].append(row)
         print(f"num_envs {e:5d}: {steps / sec:9,.0f} env steps/s (rollout + update + NPE), compile ~"
-              f"{first - sec:5.1f} s, {per_step / 1e6:6.2f} MFLOP per env step (XLA cost analysis), "
+              f"{first - sec:5.1f} s, {per_step / 1e6:6.2f} MFLOP per env step (network), "
               f"{100 * row['matmul_share']:5.1f} % of the matmul rate, peak memory {row['peak_rss_mib']:.0f} MiB")
     # Inference: greedy planning, batched.
     from wta_jax.plan import Policy, plan_set
@@ -221,6 +217,23 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
     print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second (batch "
           f"{big.num_scenarios}, compile excluded)")
     return out
+
+
+def network_flops_per_env_step(cfg, runner, batch: int) -> float:
+    """FLOPs of the network per env step of training: one forward in the rollout, and per PPO epoch one
+    forward and its backward (taken as twice the forward). XLA's cost analysis of one forward pass (no loops:
+    its analysis of a whole scanned update counts each loop body once, not once per iteration)."""
+    import jax
+    import jax.numpy as jnp
+
+    net = cfg.network()
+    params = jax.tree_util.tree_map(lambda x: x[0], runner.params)
+    obs = jax.tree_util.tree_map(lambda x: x[0], runner.obs)
+    h = jnp.zeros((batch, cfg.hidden))
+    fwd = jax.jit(lambda pp, hh, oo: net.apply(pp, hh, oo, jnp.zeros((batch,), bool)))
+    ca = fwd.lower(params, h, obs).compile().cost_analysis()
+    flops = (ca[0] if isinstance(ca, list) else ca).get("flops", float("nan")) / batch
+    return flops * (1 + 3 * cfg.update_epochs)
 
 
 def jnp_repeat(x, times: int):

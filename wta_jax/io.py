@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from preprocessing.fileio import atomic_write_bytes as _atomic_write_bytes
 from wta_jax.params import Params
 
 SET_KEYS = ("unit_type", "unit_pos", "target_pos", "target_fp", "day", "path_valid", "dis", "cong", "exposed",
@@ -24,18 +24,10 @@ class WtaFileError(ValueError):
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise WtaFileError(f"cannot write {path}: folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix="-" + os.path.basename(path), dir=folder)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        _atomic_write_bytes(path, data)
+    except FileNotFoundError as exc:
+        raise WtaFileError(str(exc)) from exc
 
 
 def atomic_write_text(path: str, text: str) -> None:
