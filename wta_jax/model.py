@@ -230,7 +230,10 @@ def score_plans(scen: Scenario, der: Derived, p: Params, target: chex.Array, pat
 
 def derive_set(scen: Scenario, p: Params) -> Derived:
     """:func:`derive` over a batched set (leading axis ``S``)."""
-    return jax.jit(jax.vmap(derive, (0, None)), static_argnums=1)(scen, p)
+    return _derive_set(scen, p)
+
+
+_derive_set = jax.jit(jax.vmap(derive, (0, None)), static_argnums=1)
 
 
 def cost_set(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex.Array) -> Figures:
