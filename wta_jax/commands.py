@@ -88,10 +88,11 @@ def cmd_solve(cfg: SolveConfig, args: argparse.Namespace) -> int:
     print(f"{cfg.method}: {s} scenarios, {res.seconds_per_scenario * 1000:.1f} ms per scenario (compile included), "
           f"feasible {res.found.mean():.1%}; wrote {cfg.out}")
     if missing.size:
-        what = "no feasible plan exists" if cfg.method == "exact" else "no feasible plan found"
-        print(f"{what} for scenarios {missing[:20].tolist()}{' ...' if missing.size > 20 else ''} "
-              f"(their plans are all reserve)" if cfg.method == "exact" else
-              f"{what} for scenarios {missing[:20].tolist()}", file=sys.stderr)
+        listed = f"{missing[:20].tolist()}{' ...' if missing.size > 20 else ''}"
+        if cfg.method == "exact":
+            print(f"no feasible plan exists for scenarios {listed} (their plans are all reserve)", file=sys.stderr)
+        else:
+            print(f"no feasible plan found for scenarios {listed}", file=sys.stderr)
     return 0
 
 

@@ -38,8 +38,10 @@ def versions() -> dict[str, str]:
     import optax
     import orbax.checkpoint
 
-    return {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jax.lib.__version__
-            if hasattr(jax.lib, "__version__") else jax.__version__, "flax": flax.__version__,
+    import jaxlib
+
+    return {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "flax": flax.__version__,
             "optax": optax.__version__, "chex": chex.__version__, "orbax": orbax.checkpoint.__version__,
             "numpy": np.__version__, "devices": [str(d) for d in jax.devices()]}
 
