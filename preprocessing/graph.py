@@ -1,8 +1,11 @@
 """Critical path points and their connectivity graph (MODEL.md section 2, steps 3-4). Built once per map.
 
 * Critical points: contours of the dilated obstacles (``cv2.findContours``, chain code), simplified by
-  Douglas-Peucker (``cv2.approxPolyDP``, epsilon 1 px); each convex corner is pushed one pixel into free space.
-  Concave corners cannot lie on a shortest path and are dropped.
+  Douglas-Peucker (``cv2.approxPolyDP``, epsilon 1 px); each convex corner is pushed into free space along its
+  bisector, by **two** pixels where that pixel is free (else 1.5, else 1). MODEL.md says one pixel; with one,
+  segments that graze a corner at a shallow angle round onto the corner's own obstacle pixels, the graph
+  misses such routes, and on the Zug map 5 of 49 random pairs came out longer than an 8-connected grid path
+  (up to 62.7 m longer); with two, none of them. Concave corners cannot lie on a shortest path and are dropped.
 * Connectivity: two points are connected when every point sampled on the segment between them
   (``n = max(|dx|, |dy|)`` samples, rounded to pixels) is free; every pair of corners is tested. (Pruning to
   bitangent segments was tried and dropped: on rasterised, pushed corners it cut real shortest paths, up to
@@ -22,7 +25,7 @@ from scipy.sparse.csgraph import shortest_path
 
 from preprocessing.raster import MapRaster
 
-_STRIDE = 4  # coarse pass of the segment test: every 4th sample (a subset of the exact samples)
+_STRIDE = 8  # coarse pass of the segment test: every 8th sample (a subset of the exact samples)
 _BLOCK = 8  # coarse samples per marching step
 
 
@@ -53,19 +56,22 @@ def segment_free(free: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     flat = free.ravel()
     d = b - a
     n = np.maximum(np.ceil(np.abs(d).max(axis=1) - 1e-9), 1).astype(np.int64)
-    ok = np.ones(len(a), bool)
+    # A segment whose two ends round to pixels of the raster has every sample on the raster (samples are
+    # convex combinations of the ends); one with an end off the raster is blocked at that end.
+    ends = round_half_up(np.concatenate([a, b], axis=1))
+    ok = ((ends[:, 0::2] >= 0) & (ends[:, 0::2] < w) & (ends[:, 1::2] >= 0) & (ends[:, 1::2] < h)).all(axis=1)
+    ax, ay, dx, dy, nf = a[:, 0], a[:, 1], d[:, 0], d[:, 1], n.astype(np.float64)
 
     def blocked_at(idx: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """[len(idx), S] sample steps -> [len(idx)] any sample blocked."""
-        t = np.minimum(s, n[idx, None]) / n[idx, None]
-        p = round_half_up(a[idx, None, :] + d[idx, None, :] * t[..., None])
-        c, r = p[..., 0], p[..., 1]
-        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        lin = np.where(inside, r * w + c, 0)
-        return (~(flat[lin] & inside)).any(axis=1)
+        """[len(idx), S] sample steps -> [len(idx)] any sample blocked (all samples on the raster)."""
+        nn = nf[idx, None]
+        t = np.minimum(s, nn) / nn
+        col = np.floor(ax[idx, None] + dx[idx, None] * t + 0.5)
+        row = np.floor(ay[idx, None] + dy[idx, None] * t + 0.5)
+        return ~flat[(row * w + col).astype(np.intp)].all(axis=1)
 
     # Coarse march.
-    active = np.arange(len(a))
+    active = np.flatnonzero(ok)
     start = 0
     while active.size and start <= n.max():
         s = start + _STRIDE * np.arange(_BLOCK)
@@ -105,8 +111,13 @@ class MapGraph:
         return len(self.nodes)
 
 
-def critical_points(motion_free: np.ndarray, epsilon_px: float = 1.0) -> np.ndarray:
-    """Convex corners of the dilated obstacles, pushed one pixel into free space: ``[M, 2]`` int ``(col, row)``."""
+def critical_points(motion_free: np.ndarray, epsilon_px: float = 1.0,
+                    pushes: tuple[float, ...] = (2.0, 1.5, 1.0)) -> np.ndarray:
+    """Convex corners of the dilated obstacles, pushed into free space: ``[M, 2]`` int ``(col, row)``.
+
+    Each corner moves ``pushes[0]`` pixels along its bisector, or the next of ``pushes`` where that pixel is not
+    free (see the module docstring for why the default starts at two pixels, not MODEL.md's one).
+    """
     obstacle = (~motion_free).astype(np.uint8)
     contours, _ = cv2.findContours(obstacle, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
     h, w = motion_free.shape
@@ -128,7 +139,7 @@ def critical_points(motion_free: np.ndarray, epsilon_px: float = 1.0) -> np.ndar
         inside = (probe[:, 0] >= 0) & (probe[:, 0] < w) & (probe[:, 1] >= 0) & (probe[:, 1] < h)
         probe_c = np.clip(probe, 0, [w - 1, h - 1])
         convex = inside & obstacle[probe_c[:, 1], probe_c[:, 0]].astype(bool)  # wedge is obstacle: convex
-        for step in (1.0, 1.5, 2.0):
+        for step in pushes:
             p = round_half_up(v - step * bis)
             pc = np.clip(p, 0, [w - 1, h - 1])
             good = convex & motion_free[pc[:, 1], pc[:, 0]] & (p == pc).all(axis=1)

@@ -3,7 +3,7 @@
 Each segment of a path is sampled at the midpoints of ``n = ceil(length / res_m)`` equal pieces, so each
 sample stands for at most ``res_m`` metres of the path. Line of sight comes from one viewshed per target, computed by a polar
 warp: the undilated buildings around the target are warped to (angle, radius), a ray is visible up to its first
-building (a running maximum along the radius), and the result is warped back. Range is tested exactly on the
+building (the first wall along each ray), and the result is warped back. Range is tested exactly on the
 sample's distance.
 """
 from __future__ import annotations
@@ -35,11 +35,12 @@ def viewshed(buildings: np.ndarray, center_px: np.ndarray, radius_px: int) -> Vi
     sc1, sr1 = min(c + r + 1, w), min(rr + r + 1, h)
     crop[sr0 - (rr - r):sr1 - (rr - r), sc0 - (c - r):sc1 - (c - r)] = buildings[sr0:sr1, sc0:sc1]
     n_rad = 2 * r + 1
-    n_ang = int(np.ceil(4 * np.pi * r)) + 8
-    polar = cv2.warpPolar(crop * 255, (n_rad, n_ang), (float(r), float(r)), float(r),
+    n_ang = int(np.ceil(2 * np.pi * r)) + 8  # one ray per pixel of arc at the full radius
+    polar = cv2.warpPolar(crop, (n_rad, n_ang), (float(r), float(r)), float(r),
                           cv2.INTER_NEAREST | cv2.WARP_POLAR_LINEAR | cv2.WARP_FILL_OUTLIERS)
-    blocked = np.maximum.accumulate(polar > 0, axis=1)
-    vis_polar = np.where(blocked, 0, 255).astype(np.uint8)
+    wall = polar > 0
+    first_wall = np.where(wall.any(axis=1), np.argmax(wall, axis=1), n_rad)  # [n_ang] radius of the first wall
+    vis_polar = (np.arange(n_rad)[None, :] < first_wall[:, None]).view(np.uint8)  # 1: visible
     back = cv2.warpPolar(vis_polar, (size, size), (float(r), float(r)), float(r),
                          cv2.INTER_NEAREST | cv2.WARP_POLAR_LINEAR | cv2.WARP_INVERSE_MAP | cv2.WARP_FILL_OUTLIERS)
     visible = (back > 0) & (crop == 0)
@@ -61,6 +62,17 @@ def sample_segments(a: np.ndarray, b: np.ndarray, res: float) -> tuple[np.ndarra
     return points, owner, seg_len_m / n
 
 
+def _unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(x, axis=0, return_inverse=True)`` for ``[S, 4]`` rows; integral rows go by one int64 key."""
+    xi = np.round(x).astype(np.int64)
+    if len(x) and np.array_equal(xi, x) and xi.min() >= 0 and xi.max() < (1 << 15):
+        key = ((xi[:, 0] << 15 | xi[:, 1]) << 15 | xi[:, 2]) << 15 | xi[:, 3]
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        return x[first], inverse.ravel()
+    uniq, inverse = np.unique(x, axis=0, return_inverse=True)
+    return uniq, inverse.ravel()
+
+
 def path_metrics(paths: list[np.ndarray], clearance_m: np.ndarray, sheds: list[Viewshed], target_fp: np.ndarray,
                  res: float, los_range_m: float, w_ref_m: float) -> dict[str, np.ndarray]:
     """``dis``, ``cong``, ``exposed``, ``danger`` of each path (pixel vertex arrays). Each ``[len(paths)]``.
@@ -70,13 +82,12 @@ def path_metrics(paths: list[np.ndarray], clearance_m: np.ndarray, sheds: list[V
     """
     seg_a = np.concatenate([p[:-1] for p in paths]).astype(np.float64)
     seg_b = np.concatenate([p[1:] for p in paths]).astype(np.float64)
-    seg_path = np.concatenate([np.full(len(p) - 1, i) for i, p in enumerate(paths)])
+    seg_path = np.repeat(np.arange(len(paths)), [len(p) - 1 for p in paths])
     # Undirected segment identity: the midpoint samples of a segment and of its reverse coincide.
     swap = (seg_a[:, 0] > seg_b[:, 0]) | ((seg_a[:, 0] == seg_b[:, 0]) & (seg_a[:, 1] > seg_b[:, 1]))
     lo = np.where(swap[:, None], seg_b, seg_a)
     hi = np.where(swap[:, None], seg_a, seg_b)
-    uniq, inverse = np.unique(np.concatenate([lo, hi], axis=1), axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    uniq, inverse = _unique_rows(np.concatenate([lo, hi], axis=1))
     points, owner, piece_m = sample_segments(uniq[:, :2], uniq[:, 2:], res)
     h, w = clearance_m.shape
     pix = round_half_up(points)
@@ -90,9 +101,11 @@ def path_metrics(paths: list[np.ndarray], clearance_m: np.ndarray, sheds: list[V
     for shed, wgt in zip(sheds, weight):
         size = shed.visible.shape[0]
         lc, lr = pix[:, 0] - shed.col0, pix[:, 1] - shed.row0
-        vis = (lc >= 0) & (lc < size) & (lr >= 0) & (lr < size)
-        vis &= ((points - shed.center) ** 2).sum(axis=1) <= range2
-        vis[vis] = shed.visible[lr[vis], lc[vis]]
+        near = np.flatnonzero((lc >= 0) & (lc < size) & (lr >= 0) & (lr < size))
+        dx, dy = points[near, 0] - shed.center[0], points[near, 1] - shed.center[1]
+        near = near[dx * dx + dy * dy <= range2]
+        vis = np.zeros(len(points), bool)
+        vis[near] = shed.visible[lr[near], lc[near]]
         seen |= vis
         threat += vis * wgt
     u = len(uniq)

@@ -33,7 +33,7 @@ from preprocessing.paths import scenario_paths
 from preprocessing.progress import Progress
 from preprocessing.raster import MapRaster, raster_from_footprints, raster_from_image
 
-GRAPH_CACHE_VERSION = "graph-v1"
+GRAPH_CACHE_VERSION = "graph-v2"  # v2: corners pushed two pixels
 DEFAULT_MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "wta_jax", "data", "maps",
                            "helsinki_kluuvi", "helsinki_kluuvi.shp")
 
@@ -233,8 +233,12 @@ def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray,
                     out[name][i, j, l] = met[name][q]
                 q += 1
             valid[i, j, :len(verts)] = True
-            row.append([ctx.raster.grid.to_m(v) for v in verts])
+            row.append(verts)
         path_xy.append(row)
+    # Pixels to metres for all paths at once.
+    flat_m = np.split(ctx.raster.grid.to_m(np.concatenate(flat)), np.cumsum([len(v) for v in flat])[:-1])
+    it = iter(flat_m)
+    path_xy = [[[next(it) for _ in cell] for cell in row] for row in path_xy]
     return {"unit_type": unit_type, "unit_pos": ctx.raster.grid.to_m(upx), "target_pos": ctx.raster.grid.to_m(tpx),
             "target_fp": target_fp, "day": int(day), "path_valid": valid, **out, "path_xy": path_xy}
 
@@ -265,9 +269,33 @@ def draw_firepower(rng: np.random.Generator, unit_type: np.ndarray, k: int, para
     raise PrepError(f"no firepower draw for {k} targets can be covered by units of types {unit_type.tolist()}")
 
 
+def _sample_where(rng: np.random.Generator, main: np.ndarray, accept, count: int, tries: int = 16,
+                  batch: int = 4096) -> np.ndarray:
+    """Up to ``count`` distinct rows of ``main`` drawn uniformly among those where ``accept(rows)`` holds.
+
+    Rejection sampling in batches (instead of testing every pixel of the map): the accepted rows, in the
+    order drawn, without repeats. Fewer than ``count`` come back when ``tries`` batches found no more.
+    """
+    got: list[int] = []
+    seen: set[int] = set()
+    for _ in range(tries):
+        idx = rng.integers(len(main), size=batch)
+        for q in idx[accept(main[idx])]:
+            if int(q) not in seen:
+                seen.add(int(q))
+                got.append(int(q))
+                if len(got) == count:
+                    return np.asarray(got, np.int64)
+    return np.asarray(got, np.int64)
+
+
 def draw_positions(rng: np.random.Generator, ctx: MapContext, n: int, k: int
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Units in a staging disc, targets far from it and apart (MODEL.md section 6).
+
+    The staging centre is a uniform pixel of the main free component; the units are distinct uniform pixels of
+    it within the disc; the targets uniform pixels of it at least ``TARGET_MIN_DIST`` of the extent away, each
+    ``TARGET_SEPARATION_M`` from the others (rejection sampling throughout).
 
     Returns pixel ``(col, row)`` positions of the units ``[N, 2]``, the targets ``[K, 2]`` and the staging
     centre ``[2]``.
@@ -276,21 +304,24 @@ def draw_positions(rng: np.random.Generator, ctx: MapContext, n: int, k: int
     ext_px = ctx.raster.extent_m / res
     main = ctx.main_pixels
     sep2 = (TARGET_SEPARATION_M / res) ** 2
+    disc2, far2 = (STAGING_RADIUS * ext_px) ** 2, (TARGET_MIN_DIST * ext_px) ** 2
     for _ in range(200):
-        centre = main[rng.integers(len(main))].astype(np.float32)
-        d2 = ((main.astype(np.float32) - centre) ** 2).sum(axis=1)
-        in_disc = np.flatnonzero(d2 <= (STAGING_RADIUS * ext_px) ** 2)
-        far = np.flatnonzero(d2 >= (TARGET_MIN_DIST * ext_px) ** 2)
-        if in_disc.size < n or far.size < k:
+        centre = main[rng.integers(len(main))].astype(np.int64)
+
+        def dist2(p: np.ndarray) -> np.ndarray:
+            return ((p.astype(np.float64) - centre) ** 2).sum(axis=-1)
+
+        in_disc = _sample_where(rng, main, lambda p: dist2(p) <= disc2, n)
+        if in_disc.size < n:
             continue
-        units = main[rng.choice(in_disc, size=n, replace=False)]
+        units = main[in_disc].astype(np.int64)
         chosen: list[np.ndarray] = []
-        for _try in range(50 * k):
-            p = main[far[rng.integers(far.size)]]
-            if all(((p - q) ** 2).sum() >= sep2 for q in chosen):
+        for q in _sample_where(rng, main, lambda p: dist2(p) >= far2, 50 * k):
+            p = main[q].astype(np.int64)
+            if all(((p - c) ** 2).sum() >= sep2 for c in chosen):
                 chosen.append(p)
                 if len(chosen) == k:
-                    return units, np.stack(chosen), centre.astype(np.int64)
+                    return units, np.stack(chosen), centre
     raise PrepError(f"map {ctx.raster.name!r} has no room for {n} units in a staging disc and {k} targets "
                     f"{TARGET_SEPARATION_M:.0f} m apart at {TARGET_MIN_DIST:.0%} of the extent")
 

@@ -33,8 +33,9 @@ def rule_free(free: np.ndarray, a, b) -> bool:
     return True
 
 
-def grid_shortest_px(free: np.ndarray, src, dst) -> float:
-    """8-connected grid shortest path length (pixels) on the dilated raster."""
+def grid_distances(free: np.ndarray, sources) -> np.ndarray:
+    """8-connected grid shortest path lengths (pixels) on the dilated raster from each ``(col, row)`` source:
+    ``[S, H, W]``."""
     h, w = free.shape
     idx = np.arange(h * w).reshape(h, w)
     rows, cols, wts = [], [], []
@@ -47,8 +48,13 @@ def grid_shortest_px(free: np.ndarray, src, dst) -> float:
         m = a & b
         rows.append(ia[m]); cols.append(ib[m]); wts.append(np.full(m.sum(), np.hypot(dr, dc)))
     g = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
-    d = dijkstra(g.tocsr(), directed=False, indices=int(idx[src[1], src[0]]))
-    return float(d[idx[dst[1], dst[0]]])
+    d = dijkstra(g.tocsr(), directed=False, indices=[int(idx[r, c]) for c, r in sources])
+    return d.reshape(-1, h, w)
+
+
+def grid_shortest_px(free: np.ndarray, src, dst) -> float:
+    """8-connected grid shortest path length (pixels) on the dilated raster."""
+    return float(grid_distances(free, [src])[0, dst[1], dst[0]])
 
 
 def polyline_dist(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -159,6 +165,26 @@ def test_shortest_path_bounds_on_real_map(zug_ctx, zug_set):
             straight = np.linalg.norm(zug_set["target_pos"][s, j] - zug_set["unit_pos"][s, i])
             assert d0 >= straight - 1e-6
             assert d0 <= grid_shortest_px(free, u, t) * g.res + 2.0
+
+
+def test_shortest_path_never_longer_than_grid_path(zug_ctx, params):
+    """Many pairs on a real map, including one whose route grazes a corner at a shallow angle: with corners
+    pushed only one pixel (MODEL.md's wording) that pair's graph path was 13.6 m longer than the grid path."""
+    from preprocessing.paths import scenario_paths
+
+    rng = np.random.default_rng(11)
+    main = zug_ctx.raster.component == zug_ctx.raster.main_component
+    rows, cols = np.nonzero(main)
+    pick = rng.choice(len(rows), size=16, replace=False)
+    pts = np.stack([cols[pick], rows[pick]], axis=1)
+    units, targets = np.vstack([pts[:4], [[618, 704]]]), np.vstack([pts[4:], [[259, 719]]])
+    free = zug_ctx.raster.motion_free
+    grid = grid_distances(free, units)
+    pairs = scenario_paths(zug_ctx.graph, free, zug_ctx.raster.grid.res, units, targets, 1, params["alt_tol_m"])
+    for i in range(len(units)):
+        for j in range(len(targets)):
+            d0 = pairs[i][j].lengths[0]
+            assert d0 <= grid[i, targets[j, 1], targets[j, 0]] * zug_ctx.raster.grid.res + 2.0, (i, j)
 
 
 def test_alternatives_sorted_stretch_and_distinct(zug_set, params):

@@ -62,8 +62,11 @@ def load_policy(path: str) -> Policy:
 
 
 def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
-                   greedy: bool) -> tuple[chex.Array, chex.Array]:
-    """Episodes on scenarios ``index [B]`` with the policy: ``target, path [B, N]``."""
+                   greedy: bool, temperature: float = 1.0) -> tuple[chex.Array, chex.Array]:
+    """Episodes on scenarios ``index [B]`` with the policy: ``target, path [B, N]``.
+
+    Sampled episodes draw from ``softmax(logits / temperature)`` (masked actions stay impossible).
+    """
     env = AssignmentEnv(p, data)
     net = policy.network
     b = index.shape[0]
@@ -74,7 +77,7 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
         states, obs, h = carry
         k, t = xs
         h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
-        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(k, logits)
+        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(k, logits / temperature)
         states, _, _, _ = jax.vmap(env.step_state)(states, action)
         return (states, jax.vmap(env.observe)(states), h), None
 
@@ -83,15 +86,16 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
     return states.target, states.path
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 4))
-def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key):
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 7))
+def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
+                temperature: float = 1.0):
     policy = Policy(policy_cfg, params)
     t, q = rollout_policy(policy, p, data, index, key, greedy=True)
     if samples == 0:
         return t, q
     b, n = t.shape
     rep = jnp.repeat(index, samples)
-    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False)
+    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False, temperature=temperature)
     ts = jnp.concatenate([t[:, None], ts.reshape(b, samples, n)], 1)  # the greedy plan is candidate 0
     qs = jnp.concatenate([q[:, None], qs.reshape(b, samples, n)], 1)
 
@@ -118,9 +122,9 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
 
 
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
-             batch: int = 4096, repair: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = 4096, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
-    the greedy plan and ``samples`` sampled rollouts.
+    the greedy plan and ``samples`` rollouts sampled at ``temperature``.
 
     ``repair=True`` then passes every infeasible plan through single-move repair (violation first, stops as
     soon as the plan is feasible; feasible plans are untouched) -- the policy's plan, made feasible where a few
@@ -133,7 +137,7 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
-        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k)
+        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k, float(temperature))
         if repair:
             t, q = _repair_batch(p, data, idx, t, q)
         ts.append(np.asarray(t))
