@@ -32,12 +32,12 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--out", default=os.path.join(ROOT, "checkpoints", "ablation"))
     args = ap.parse_args(argv)
-    import jax.numpy as jnp
     import numpy as np
 
     from wta_jax.env import make_env_data
+    from wta_jax.evaluate import gap_to_exact
     from wta_jax.io import load_set, set_params
-    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.model import scenarios_from_set
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.render import plt
     from wta_jax.solvers import solve
@@ -63,10 +63,9 @@ def main(argv=None):
             pol = load_policy(os.path.join(out, f"params_seed{s}.msgpack") if vmapped
                               else os.path.join(out, f"seed{s}", "params.msgpack"))
             t, q = plan_set(pol, p, data, 0)
-            f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
-            J, ok = np.asarray(f.J), np.asarray(f.feasible) & exact.found
-            gaps.append(float(np.mean(J[ok] / exact.optimum[ok] - 1)))
-            feas.append(float(np.asarray(f.feasible).mean()))
+            g = gap_to_exact(data, p, t, q, exact)
+            gaps.append(g["mean_gap"])
+            feas.append(g["feasible"])
         rows = []
         for s in range(1 if vmapped else args.seeds):
             with open(os.path.join(out, "metrics.csv") if vmapped else os.path.join(out, f"seed{s}", "metrics.csv")) as fh:

@@ -35,12 +35,11 @@ def make_set(map_path, family, count, seed, out):
 
 def evaluate(params_path, set_path, samples, seed):
     import jax
-    import jax.numpy as jnp
-    import numpy as np
 
     from wta_jax.env import make_env_data
+    from wta_jax.evaluate import gap_to_exact
     from wta_jax.io import load_set, set_params
-    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.model import scenarios_from_set
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.solvers import solve
 
@@ -57,13 +56,9 @@ def evaluate(params_path, set_path, samples, seed):
         t0 = time.perf_counter()
         t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)
         sec = time.perf_counter() - t0
-        f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
-        J, feas = np.asarray(f.J), np.asarray(f.feasible)
-        ok = feas & exact.found
-        gap = J[ok] / exact.optimum[ok] - 1.0
-        out[label] = {"feasible": float(feas.mean()), "mean_gap": float(gap.mean()), "median_gap": float(np.median(gap)),
-                      "p90_gap": float(np.percentile(gap, 90)), "max_gap": float(gap.max()),
-                      "ms_per_scenario": 1000 * sec / data.num_scenarios}
+        g = gap_to_exact(data, p, t, q, exact)
+        out[label] = {k: v for k, v in g.items() if k != "gaps"}
+        out[label]["ms_per_scenario"] = 1000 * sec / data.num_scenarios
     return out
 
 

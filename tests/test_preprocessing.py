@@ -408,6 +408,16 @@ def test_write_set_is_atomic(tmp_path, zug_set):
     assert sorted(os.listdir(tmp_path)) == ["s.npz"]
 
 
+def test_atomic_write_gives_the_usual_permissions(tmp_path):
+    """The temporary file's 0600 must not stick to the result: same mode as a plain open() would give."""
+    from preprocessing.fileio import atomic_write_bytes
+
+    plain = tmp_path / "plain.bin"
+    plain.write_bytes(b"x")
+    atomic_write_bytes(str(tmp_path / "atomic.bin"), b"x")
+    assert (os.stat(tmp_path / "atomic.bin").st_mode & 0o777) == (os.stat(plain).st_mode & 0o777)
+
+
 def test_prep_and_render_cli_on_a_second_map(tmp_path):
     out = tmp_path / "a.npz"
     assert wta_main(["prep", "--map", AACHEN, "--count", "2", "--units", "3", "--targets", "2", "--paths", "3",

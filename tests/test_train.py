@@ -201,3 +201,21 @@ def test_two_cpu_devices_shard_the_env_batch():
                          timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "OK (1, 16, 16)" in out.stdout
+
+
+def test_shipped_default_policy_loads_and_plans_legal_assignments(small):
+    """checkpoints/default/params.msgpack (the default run, kept in git) plans a set of other sizes and map."""
+    p, data = small
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "default",
+                        "params.msgpack")
+    policy = load_policy(path)
+    assert policy.config.train_lam == 0.0  # trained with the set's lam
+    t, q = plan_set(policy, p, data, samples=0)
+    chex.assert_shape(t, (data.num_scenarios, data.scen.path_valid.shape[1]))
+    allowed = np.asarray(data.der.allowed)
+    for s in range(data.num_scenarios):
+        for i in range(t.shape[1]):
+            if t[s, i] >= 0:
+                assert allowed[s, i, t[s, i], q[s, i]], (s, i)
+    f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
+    assert np.all(np.isfinite(np.asarray(f.J)))

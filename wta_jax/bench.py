@@ -43,6 +43,21 @@ def bench_prep(map_path: str | None, count: int, seed: int, families=("s1", "s2"
                                 "p95_ms": round(float(np.percentile(times, 95)), 1), "count": count}
         print(f"{fam}: {count} scenarios, mean {times.mean():.1f} ms, p95 {np.percentile(times, 95):.1f} ms per "
               f"scenario (one process)")
+    # A set as `wta prep` draws it: all cores, wall time per scenario (the map is already loaded).
+    import os
+    import sys
+
+    from preprocessing.scenarios import generate_set
+
+    workers = 1 if "jax" in sys.modules else (os.cpu_count() or 1)  # generate_set does not fork beside JAX
+    n_set = max(count, 10) * 10
+    t = time.perf_counter()
+    generate_set(ctx, "s1", n_set, seed + 1, params, workers=workers, progress=False)
+    wall = time.perf_counter() - t
+    out["s1_set"] = {"count": n_set, "workers": workers, "seconds": round(wall, 2),
+                     "ms_per_scenario": round(1000 * wall / n_set, 1)}
+    print(f"s1 set of {n_set} with {workers} workers: {wall:.1f} s, {1000 * wall / n_set:.1f} ms per scenario "
+          f"(wall time over the set)")
     out["peak_rss_mib"] = round(peak_rss_mib(), 1)
     print(f"peak memory {out['peak_rss_mib']:.0f} MiB")
     return out
@@ -86,7 +101,8 @@ def bench_model(count: int, seed: int) -> dict:
 
     from wta_jax.env import AssignmentEnv, make_env_data
     from wta_jax.io import set_params
-    from wta_jax.model import cost, cost_set, scenarios_from_set, slice_tree
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.model import cost, scenarios_from_set, slice_tree
     from wta_jax.solvers import solve
 
     out: dict = {"device": str(jax.devices()[0]), "plans_per_second": {}, "solvers": {}}
@@ -140,14 +156,12 @@ def bench_model(count: int, seed: int) -> dict:
         rows = {}
         for method in ("exact", "greedy", "ga", "local"):
             res = exact if method == "exact" else solve(method, p, data, seed=seed)
-            f = cost_set(data.scen, data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
-            J, feas = np.asarray(f.J), np.asarray(f.feasible)
-            gap = (J / exact.optimum - 1.0)[feas & exact.found]
-            rows[method] = {"seconds_per_scenario": res.seconds_per_scenario, "mean_gap": float(gap.mean()),
-                            "max_gap": float(gap.max()), "feasible": float(feas.mean())}
+            g = gap_to_exact(data, p, res.target, res.path, exact)
+            rows[method] = {"seconds_per_scenario": res.seconds_per_scenario, "mean_gap": g["mean_gap"],
+                            "max_gap": g["max_gap"], "feasible": g["feasible"]}
             print(f"{fam} {method:>6}: {res.seconds_per_scenario:8.3f} s per scenario, mean gap to exact "
-                  f"{100 * gap.mean():6.2f} % (max {100 * gap.max():6.2f} %), feasible {feas.mean():.0%} "
-                  f"[{len(J)} scenarios, compile included]")
+                  f"{100 * g['mean_gap']:6.2f} % (max {100 * g['max_gap']:6.2f} %), feasible {g['feasible']:.0%} "
+                  f"[{data.num_scenarios} scenarios, compile included]")
         out["solvers"][fam] = rows
     out["peak_rss_mib"] = round(peak_rss_mib(), 1)
     print(f"peak memory {out['peak_rss_mib']:.0f} MiB")
@@ -201,22 +215,41 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
         print(f"num_envs {e:5d}: {steps / sec:9,.0f} env steps/s (rollout + update + NPE), compile ~"
               f"{first - sec:5.1f} s, {per_step / 1e6:6.2f} MFLOP per env step (network), "
               f"{100 * row['matmul_share']:5.1f} % of the matmul rate, peak memory {row['peak_rss_mib']:.0f} MiB")
-    # Inference: greedy planning, batched.
-    from wta_jax.plan import Policy, plan_set
+    out.update(bench_plan(seed, data=data, p=p))
+    return out
 
+
+def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
+    """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
+    :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up."""
+    if data is None:
+        d = _bench_set("s1", 100, seed)
+    import jax
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.plan import Policy, plan_set
+    from wta_jax.run import Trainer
+    from wta_jax.train import TrainConfig
+
+    if data is None:
+        p = set_params(d)
+        data = make_env_data(scenarios_from_set(d), p)
     cfg = TrainConfig()
     trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=1)
     params = jax.tree_util.tree_map(lambda x: x[0], trainer.init().params)
     big = jax.tree_util.tree_map(lambda x: jnp_repeat(x, 40), data)  # 4,000 scenarios
     policy = Policy(cfg, params)
     plan_set(policy, p, big, 0)
-    t = time.perf_counter()
-    plan_set(policy, p, big, 0)
-    sec = time.perf_counter() - t
-    out["plan_scenarios_per_second"] = big.num_scenarios / sec
-    print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second (batch "
-          f"{big.num_scenarios}, compile excluded)")
-    return out
+    sec = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        plan_set(policy, p, big, 0)
+        sec = min(sec, time.perf_counter() - t)
+    print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second ({big.num_scenarios} "
+          f"scenarios in batches of 512, compile excluded, best of {repeats})")
+    return {"plan_scenarios_per_second": big.num_scenarios / sec}
 
 
 def network_flops_per_env_step(cfg, runner, batch: int) -> float:

@@ -12,7 +12,7 @@ from wta_jax.train_config import TrainConfig
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
-    what: str = _f("prep", "what to measure", ["prep", "model", "train"])
+    what: str = _f("prep", "what to measure (train includes plan)", ["prep", "model", "train", "plan"])
     map: str | None = _f(None, "map for prep (default: the bundled map)")
     count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
     seed: int = _f(12345, "seed of the benchmark's scenarios")
@@ -27,6 +27,8 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
         res = bench.bench_prep(cfg.map, cfg.count, cfg.seed)
     elif cfg.what == "model":
         res = bench.bench_model(cfg.count, cfg.seed)
+    elif cfg.what == "plan":
+        res = bench.bench_plan(cfg.seed)
     else:
         res = bench.bench_train(cfg.seed)
     if cfg.json_out:
@@ -227,12 +229,11 @@ def cmd_demo(cfg: DemoConfig, args: argparse.Namespace) -> int:
         if not os.path.exists(paths[name]):
             write_set(paths[name], generate_set(ctx, "s1", count, seed, params, workers=os.cpu_count() or 1))
     import jax
-    import jax.numpy as jnp
-    import numpy as np
 
     from wta_jax.env import make_env_data
     from wta_jax.io import arrays_to_plans, load_set, set_params, write_plans
-    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.model import scenarios_from_set
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.render import render_scenario
     from wta_jax.run import train_run
@@ -251,13 +252,10 @@ def cmd_demo(cfg: DemoConfig, args: argparse.Namespace) -> int:
     print(f"held-out s1 scenarios: {data.num_scenarios}; exact {exact.seconds_per_scenario * 1000:.0f} ms per scenario")
     for label, s in (("greedy", 0), (f"best of {cfg.samples}", cfg.samples)):
         t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(0))
-        f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
-        J, feas = np.asarray(f.J), np.asarray(f.feasible)
-        ok = feas & exact.found
-        gap = J[ok] / exact.optimum[ok] - 1.0
+        g = gap_to_exact(data, p, t, q, exact)
         name = "plans_greedy.json" if s == 0 else "plans_sampled.json"
         write_plans(os.path.join(cfg.out, name), arrays_to_plans(t, q))
-        print(f"policy, {label:12s}: feasible {feas.mean():6.1%}, mean gap to exact {100 * gap.mean():6.2f} %")
+        print(f"policy, {label:12s}: feasible {g['feasible']:6.1%}, mean gap to exact {100 * g['mean_gap']:6.2f} %")
     plans = arrays_to_plans(t, q)
     render_scenario(test, 0, os.path.join(cfg.out, "plan.png"), plan=plans[0],
                     title="held-out scenario 0: the policy's plan (best of samples)")

@@ -57,7 +57,9 @@ def load_policy(path: str) -> Policy:
         raise WtaFileError(f"cannot read parameter file {path}: {exc}") from exc
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    cfg = TrainConfig(**json.loads(blob["train_config"]))
+    cfg_dict = json.loads(blob["train_config"])
+    cfg_dict.setdefault("train_lam", 0.0)  # written before train_lam existed: trained with the set's lam
+    cfg = TrainConfig(**cfg_dict)
     return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
 
 
@@ -90,12 +92,13 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
 def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
                 temperature: float = 1.0):
     policy = Policy(policy_cfg, params)
-    t, q = rollout_policy(policy, p, data, index, key, greedy=True)
+    p_policy = policy_cfg.policy_params(p)  # the environment the policy was trained in; plans are scored with p
+    t, q = rollout_policy(policy, p_policy, data, index, key, greedy=True)
     if samples == 0:
         return t, q
     b, n = t.shape
     rep = jnp.repeat(index, samples)
-    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False, temperature=temperature)
+    ts, qs = rollout_policy(policy, p_policy, data, rep, key, greedy=False, temperature=temperature)
     ts = jnp.concatenate([t[:, None], ts.reshape(b, samples, n)], 1)  # the greedy plan is candidate 0
     qs = jnp.concatenate([q[:, None], qs.reshape(b, samples, n)], 1)
 
@@ -122,9 +125,12 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
 
 
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
-             batch: int = 4096, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = 512, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts sampled at ``temperature``.
+
+    ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
+    8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
 
     ``repair=True`` then passes every infeasible plan through single-move repair (violation first, stops as
     soon as the plan is feasible; feasible plans are untouched) -- the policy's plan, made feasible where a few

@@ -93,14 +93,21 @@ def render_scenario(data: Mapping[str, np.ndarray], index: int, out: str,
 
 def render_curves(rows: Sequence[Mapping[str, float]], out: str, keys: Sequence[str] = ("mean_return",
                   "feasible_share", "entropy"), title: str = "learning curve") -> None:
-    """Per-update metrics (one dict per update) as stacked line plots against env steps."""
+    """Per-update metrics (one dict per update) as stacked line plots against env steps.
+
+    Costs and losses (positive, falling by orders of magnitude) are drawn on a log scale, so that the slow
+    late improvement is visible next to the fast start.
+    """
     keys = [k for k in keys if rows and k in rows[0]]
     fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.2 * max(len(keys), 1)), sharex=True, squeeze=False)
     x = [r.get("env_steps", i) for i, r in enumerate(rows)]
     for ax, key in zip(axes[:, 0], keys):
-        ax.plot(x, [r[key] for r in rows], lw=1.2)
+        y = [r[key] for r in rows]
+        ax.plot(x, y, lw=1.2)
+        if key.endswith(("_J", "_loss")) and min(y) > 0:
+            ax.set_yscale("log")
         ax.set_ylabel(key)
-        ax.grid(alpha=0.3)
+        ax.grid(alpha=0.3, which="both")
     axes[-1, 0].set_xlabel("env steps")
     axes[0, 0].set_title(title)
     _save(fig, out)

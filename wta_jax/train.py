@@ -98,7 +98,12 @@ def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
 
 
 def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callable]:
-    """``init(key, data) -> RunnerState`` and ``update(runner, data) -> (runner, metrics)`` (one update)."""
+    """``init(key, data) -> RunnerState`` and ``update(runner, data) -> (runner, metrics)`` (one update).
+
+    The environment runs with ``cfg.policy_params(params_model)`` (the training penalty weight); ``data``
+    holds derived quantities that do not depend on ``lam``.
+    """
+    params_model = cfg.policy_params(params_model)
     net = cfg.network()
     tx = make_optimizer(cfg)
     n_env = cfg.num_envs

@@ -33,6 +33,9 @@ class TrainConfig:
     npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
     npe_policy: float = _f(1e-3, "NPE beta of the policy head")
     npe_value: float = _f(1e-3, "NPE beta of the value head")
+    train_lam: float = _f(0.0, "violation weight lam in the policy's own environment (training reward and "
+                                 "planning observations); 0: the set's lam. Every reported J uses the set's "
+                                 "lam, and a feasible plan's J does not depend on it")
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -41,6 +44,17 @@ class TrainConfig:
             raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
         if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
             raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+
+    def policy_params(self, params):
+        """The model parameters of the policy's own environment: ``params`` with ``lam = train_lam`` (> 0).
+
+        A trade measured on the default run (256 held-out s1 scenarios, greedy plans): the set's ``lam = 10``
+        gave 92.2 % feasible plans at a 4.49 % mean gap; ``train_lam = 50`` gave 97.3 % feasible at 8.97 %.
+        The default keeps the set's ``lam``. For feasible plans (V = 0) the cost does not depend on it.
+        """
+        if self.train_lam <= 0:
+            return params
+        return dataclasses.replace(params, lam=float(self.train_lam))
 
     @property
     def recurrent(self) -> bool:
