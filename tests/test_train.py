@@ -219,3 +219,19 @@ def test_shipped_default_policy_loads_and_plans_legal_assignments(small):
                 assert allowed[s, i, t[s, i], q[s, i]], (s, i)
     f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
     assert np.all(np.isfinite(np.asarray(f.J)))
+
+
+def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, capsys):
+    from preprocessing.scenarios import write_set
+    from wta_jax.cli import main as wta_main
+
+    set_path = tmp_path / "z.npz"
+    write_set(str(set_path), zug_set)
+    out = tmp_path / "plans.json"
+    assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--temperature", "2.0",
+                     "--out", str(out)]) == 0
+    assert len(json.loads(out.read_text())) == zug_set["unit_type"].shape[0]
+    bad = tmp_path / "bad.json"
+    assert wta_main(["plan", "--set", str(set_path), "--temperature", "0", "--out", str(bad)]) == 2
+    assert "--temperature must be positive" in capsys.readouterr().err
+    assert not bad.exists()

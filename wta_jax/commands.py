@@ -163,10 +163,11 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class PlanConfig:
-    params: str = _f("checkpoints/run/params.msgpack", "exported parameters")
+    params: str = _f("checkpoints/default/params.msgpack", "exported parameters")
     set: str = _f("scenarios.npz", "scenario set (.npz)")
     out: str = _f("plans.json", "output plan file (JSON)")
     samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
+    temperature: float = _f(1.0, "sampling temperature of the --samples rollouts (> 1: more diverse)")
     seed: int = _f(0, "sampling seed")
     repair: bool = _f(False, "pass infeasible plans through single-move repair (feasible plans untouched)")
 
@@ -187,7 +188,10 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     p = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
-    target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair)
+    if cfg.temperature <= 0:
+        raise ValueError(f"--temperature must be positive, got {cfg.temperature}")
+    target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
+                            temperature=cfg.temperature)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))
