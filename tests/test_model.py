@@ -172,6 +172,16 @@ def test_return_equals_minus_J_up_to_scenario_constant(env):
         assert float(info.figures.J) == pytest.approx(float(fig.J[0]), abs=1e-5)
 
 
+def test_reset_J_is_the_all_reserve_cost(env):
+    """reset_state's closed-form J equals the cost of the all-reserve plan, scenario by scenario."""
+    p = env.params
+    n_s = env.data.num_scenarios
+    reserve = jnp.full((n_s, env.N), -1, jnp.int32)
+    fig = cost_set(env.data.scen, env.data.der, p, reserve, jnp.zeros_like(reserve))
+    for s in range(n_s):
+        assert float(env.reset_state(s).J) == pytest.approx(float(fig.J[s]), abs=1e-5)
+
+
 def test_first_option_feature_is_the_change_of_J(env):
     reset, step = jax.jit(env.reset_to), jax.jit(env.step)
     state, obs = reset(2)

@@ -109,9 +109,11 @@ class AssignmentEnv:
         der = jax.tree_util.tree_map(lambda x: x[index], self.data.der)
         target = jnp.full((self.N,), -1, jnp.int32)
         path = jnp.zeros((self.N,), jnp.int32)
-        fig = figures_from_groups(scen, der, group_stats(scen, der, target, path), self.params)
+        # The all-reserve plan's J in closed form (no group statistics: auto-reset builds a fresh state for
+        # every environment at every step).
+        J = initial_J(self.params, scen).astype(jnp.float32)
         return State(index=jnp.asarray(index, jnp.int32), step=jnp.zeros((), jnp.int32), target=target,
-                     path=path, J=fig.J, scen=scen, der=der)
+                     path=path, J=J, scen=scen, der=der)
 
     def step(self, state: State, action: chex.Array) -> tuple[State, Observation, chex.Array, chex.Array, StepInfo]:
         """Assign the current unit. Returns ``(state, observation, reward, done, info)``.
