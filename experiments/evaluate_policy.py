@@ -56,9 +56,7 @@ def evaluate(params_path, set_path, samples, seed):
         t0 = time.perf_counter()
         t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)
         sec = time.perf_counter() - t0
-        g = gap_to_exact(data, p, t, q, exact)
-        out[label] = {k: v for k, v in g.items() if k != "gaps"}
-        out[label]["ms_per_scenario"] = 1000 * sec / data.num_scenarios
+        out[label] = {**gap_to_exact(data, p, t, q, exact), "ms_per_scenario": 1000 * sec / data.num_scenarios}
     return out
 
 

@@ -63,19 +63,20 @@ def join_endpoint(graph: MapGraph, free: np.ndarray, point_px: np.ndarray, res: 
     return EndpointTree(dist, first, parent)
 
 
-def _locally_taut(graph: MapGraph, tree_u: EndpointTree, tree_t: EndpointTree, shortest: float,
-                  res: float) -> np.ndarray:
+def _locally_taut(graph: MapGraph, dist_u: np.ndarray, parent_u: np.ndarray, dist_t: np.ndarray,
+                  parent_t: np.ndarray, shortest: float, res: float) -> np.ndarray:
     """``[M]`` bool: the via path through corner ``v`` is a shortest path from the corner before ``v`` to the
     corner after it (to within one pixel). A via path that detours to a corner and back fails this test.
+    ``dist_*``/``parent_*`` are the unit's and the target's :class:`EndpointTree` fields.
     """
     v = np.arange(graph.num_nodes)
-    a, b = tree_u.parent, tree_t.parent  # corner before / after v; -1: the unit / the target itself
+    a, b = parent_u, parent_t  # corner before / after v; -1: the unit / the target itself
     a0, b0 = np.maximum(a, 0), np.maximum(b, 0)
     # Length of the path a -> v -> b, and the shortest a -> b.
-    leg_a = np.where(a < 0, tree_u.dist, graph.dist[a0, v])
-    leg_b = np.where(b < 0, tree_t.dist, graph.dist[v, b0])
-    best = np.where(a < 0, np.where(b < 0, shortest, tree_u.dist[b0]),
-                    np.where(b < 0, tree_t.dist[a0], graph.dist[a0, b0]))
+    leg_a = np.where(a < 0, dist_u, graph.dist[a0, v])
+    leg_b = np.where(b < 0, dist_t, graph.dist[v, b0])
+    best = np.where(a < 0, np.where(b < 0, shortest, dist_u[b0]),
+                    np.where(b < 0, dist_t[a0], graph.dist[a0, b0]))
     return best >= leg_a + leg_b - res
 
 
@@ -182,8 +183,8 @@ def _reconstruct(graph: MapGraph, shape: tuple[int, int], trees: _Trees, unit: n
     points: ``(verts [C, H, 2], nvert [C], simple [C], lin [C, N_DISTINCT_SAMPLES])``."""
     verts, nvert, simple = _via_polylines(graph, trees, unit, target, via)
     x, y = _resample_midpoints(verts, nvert, N_DISTINCT_SAMPLES)
-    col = np.clip(np.floor(x + 0.5), 0, shape[1] - 1).astype(np.intp)  # round half up, as round_half_up
-    row = np.clip(np.floor(y + 0.5), 0, shape[0] - 1).astype(np.intp)
+    col = np.clip(round_half_up(x), 0, shape[1] - 1)
+    row = np.clip(round_half_up(y), 0, shape[0] - 1)
     return verts, nvert, simple, row * shape[1] + col
 
 
@@ -236,9 +237,9 @@ def _pair_candidates(graph: MapGraph, trees: _Trees, i: int, j: int, direct: boo
     if not np.isfinite(shortest):
         return _Candidates(np.zeros(0, np.int64), np.zeros(0))
     bound = max_stretch * shortest * (1 + 1e-9) + 1e-9
-    tree_u = EndpointTree(trees.dist_u[i], np.zeros(0), trees.parent_u[i])
-    tree_t = EndpointTree(trees.dist_t[j], np.zeros(0), trees.parent_t[j])
-    cand = np.flatnonzero((via_len <= bound) & _locally_taut(graph, tree_u, tree_t, shortest, res))
+    taut = _locally_taut(graph, trees.dist_u[i], trees.parent_u[i], trees.dist_t[j], trees.parent_t[j], shortest,
+                         res)
+    cand = np.flatnonzero((via_len <= bound) & taut)
     lengths = via_len[cand]
     if direct:
         cand, lengths = np.append(cand, -1), np.append(lengths, direct_len)

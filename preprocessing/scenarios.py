@@ -222,10 +222,8 @@ def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray,
                        float(params["w_ref_m"]))
     out = {name: np.zeros((n, k, num_paths)) for name in ("dis", "cong", "exposed", "danger")}
     valid = np.zeros((n, k, num_paths), bool)
-    path_xy: list[list[list[np.ndarray]]] = []
     q = 0
     for i in range(n):
-        row = []
         for j in range(k):
             verts = pairs[i][j].vertices
             for l in range(len(verts)):
@@ -233,12 +231,9 @@ def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray,
                     out[name][i, j, l] = met[name][q]
                 q += 1
             valid[i, j, :len(verts)] = True
-            row.append(verts)
-        path_xy.append(row)
-    # Pixels to metres for all paths at once.
-    flat_m = np.split(ctx.raster.grid.to_m(np.concatenate(flat)), np.cumsum([len(v) for v in flat])[:-1])
-    it = iter(flat_m)
-    path_xy = [[[next(it) for _ in cell] for cell in row] for row in path_xy]
+    # Pixels to metres for all paths at once, then back into the [N][K] lists (``flat``'s order).
+    it = iter(np.split(ctx.raster.grid.to_m(np.concatenate(flat)), np.cumsum([len(v) for v in flat])[:-1]))
+    path_xy = [[[next(it) for _ in pairs[i][j].vertices] for j in range(k)] for i in range(n)]
     return {"unit_type": unit_type, "unit_pos": ctx.raster.grid.to_m(upx), "target_pos": ctx.raster.grid.to_m(tpx),
             "target_fp": target_fp, "day": int(day), "path_valid": valid, **out, "path_xy": path_xy}
 

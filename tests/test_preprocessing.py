@@ -16,7 +16,7 @@ from preprocessing.errors import MapError, PlacementError, UnreachableError
 from preprocessing.maps import lonlat_to_utm, read_footprints, read_geojson
 from preprocessing.metrics import path_metrics, viewshed
 from preprocessing.raster import binarise
-from preprocessing.scenarios import (FAMILIES, build_scenario, generate_set, greedy_cover, load_map, write_set)
+from preprocessing.scenarios import (FAMILIES, build_scenario, greedy_cover, load_map, write_set)
 from wta_jax.cli import main as wta_main
 
 

@@ -229,7 +229,7 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.plan import Policy, plan_set
+    from wta_jax.plan import PLAN_BATCH, Policy, plan_set
     from wta_jax.run import Trainer
     from wta_jax.train import TrainConfig
 
@@ -248,7 +248,7 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
         plan_set(policy, p, big, 0)
         sec = min(sec, time.perf_counter() - t)
     print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second ({big.num_scenarios} "
-          f"scenarios in batches of 512, compile excluded, best of {repeats})")
+          f"scenarios in batches of {PLAN_BATCH}, compile excluded, best of {repeats})")
     return {"plan_scenarios_per_second": big.num_scenarios / sec}
 
 

@@ -24,15 +24,15 @@ def gap_to_exact(data, params, target, path, exact) -> dict:
     """Score plans ``target, path [S, N]`` of an :class:`~wta_jax.env.EnvData` against an exact solve.
 
     The gap ``J / J* - 1`` counts only scenarios whose plan is feasible (and where a feasible plan exists);
-    an infeasible plan is a failure (MODEL.md section 4). Returns ``feasible`` (share), ``gaps`` (array),
-    ``mean_gap``, ``median_gap``, ``p90_gap``, ``max_gap`` (NaN when no plan is feasible).
+    an infeasible plan is a failure (MODEL.md section 4). Returns ``feasible`` (share), ``mean_gap``,
+    ``median_gap``, ``p90_gap``, ``max_gap`` (NaN when no plan is feasible).
     """
     f = cost_set(data.scen, data.der, params, jnp.asarray(target), jnp.asarray(path))
     J, feas = np.asarray(f.J), np.asarray(f.feasible)
     ok = feas & np.asarray(exact.found)
     gaps = J[ok] / np.asarray(exact.optimum)[ok] - 1.0
     stat = (lambda fn: float(fn(gaps)) if gaps.size else float("nan"))  # noqa: E731
-    return {"feasible": float(feas.mean()), "gaps": gaps, "mean_gap": stat(np.mean), "median_gap": stat(np.median),
+    return {"feasible": float(feas.mean()), "mean_gap": stat(np.mean), "median_gap": stat(np.median),
             "p90_gap": stat(lambda g: np.percentile(g, 90)), "max_gap": stat(np.max)}
 
 

@@ -28,6 +28,7 @@ from wta_jax.params import Params
 from wta_jax.train import TrainConfig
 
 FORMAT = "wta-jax-policy-v1"
+PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,7 +126,7 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
 
 
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
-             batch: int = 512, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = PLAN_BATCH, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts sampled at ``temperature``.
 

@@ -162,9 +162,11 @@ def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, s
 
     ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
     """
+    trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
+    if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
+        raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
     os.makedirs(out, exist_ok=True)
     ckpt = os.path.join(out, "ckpt")
-    trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
     meta = {"train_config": dataclasses.asdict(cfg), "params": params_model.to_dict(), "seeds": seeds,
             "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {})}
     config_path = os.path.join(out, "config.json")
@@ -192,8 +194,6 @@ def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, s
     while done_updates < cfg.updates:
         if max_chunks is not None and chunks_run >= max_chunks:
             return {"updates": done_updates, "interrupted": True}
-        if cfg.updates - done_updates < trainer.chunk:
-            raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
         t0 = time.perf_counter()
         runner, metrics = trainer.run_chunk(runner)
         jax.block_until_ready(metrics)
