@@ -49,27 +49,19 @@ def main(argv=None):
     results, curves = {}, {}
     for algo in ALGOS:
         out = os.path.join(args.out, algo)
-        vmapped = os.path.exists(os.path.join(out, "params.msgpack"))  # an earlier run with --seeds S
-        if not vmapped:
-            # One run per seed: `wta train --seeds 3` with a recurrent variant hung in XLA's CPU runtime here
-            # (see the issue note), so the seeds run one after another; steps per seed are the same.
-            for s in range(args.seeds):
-                if not os.path.exists(os.path.join(out, f"seed{s}", "params.msgpack")):
-                    subprocess.run(["wta", "train", "--set", args.set, "--algo", algo, "--seeds", "1", "--seed",
-                                    str(s), "--updates", str(args.updates), "--num-envs", str(args.num_envs),
-                                    "--out", os.path.join(out, f"seed{s}")], check=True)
+        if not os.path.exists(os.path.join(out, "params.msgpack")):
+            subprocess.run([sys.executable, "-m", "wta_jax.cli", "train", "--set", args.set, "--algo", algo,
+                            "--seeds", str(args.seeds), "--updates", str(args.updates),
+                            "--num-envs", str(args.num_envs), "--out", out], check=True, cwd=ROOT)
         gaps, feas = [], []
         for s in range(args.seeds):
-            pol = load_policy(os.path.join(out, f"params_seed{s}.msgpack") if vmapped
-                              else os.path.join(out, f"seed{s}", "params.msgpack"))
+            pol = load_policy(os.path.join(out, f"params_seed{s}.msgpack"))
             t, q = plan_set(pol, p, data, 0)
             g = gap_to_exact(data, p, t, q, exact)
             gaps.append(g["mean_gap"])
             feas.append(g["feasible"])
-        rows = []
-        for s in range(1 if vmapped else args.seeds):
-            with open(os.path.join(out, "metrics.csv") if vmapped else os.path.join(out, f"seed{s}", "metrics.csv")) as fh:
-                rows += [dict(r, seed=str(s) if not vmapped else r["seed"]) for r in csv.DictReader(fh)]
+        with open(os.path.join(out, "metrics.csv")) as fh:
+            rows = list(csv.DictReader(fh))
         ups = sorted({int(r["update"]) for r in rows})
         curves[algo] = (ups, [np.mean([float(r["mean_final_J"]) for r in rows if int(r["update"]) == u]) for u in ups],
                         [int(r["env_steps"]) for r in rows if r["seed"] == "0"])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reference import random_scenario_arrays, reference_cost, stack
-from wta_jax.env import (OPTION_FEATURES, RESERVE_FEATURES, TARGET_FEATURES, UNIT_FEATURES, AssignmentEnv,
+from wta_jax.env import (LATER_FEATURES, OPTION_FEATURES, RESERVE_FEATURES, TARGET_FEATURES, UNIT_FEATURES, AssignmentEnv,
                          initial_J, make_env_data)
 from wta_jax.io import WtaFileError, plans_to_arrays
 from wta_jax.model import FIGURE_NAMES, cost_set, derive_set, figures_to_dicts, pad_scenarios, scenarios_from_set
@@ -127,9 +127,35 @@ def test_observation_shapes(env):
     chex.assert_shape(obs.unit, (UNIT_FEATURES,))
     chex.assert_shape(obs.targets, (env.K, TARGET_FEATURES))
     chex.assert_shape(obs.options, (env.K, env.L, OPTION_FEATURES))
+    chex.assert_shape(obs.later, (env.N, env.K, LATER_FEATURES))
     chex.assert_shape(obs.reserve, (RESERVE_FEATURES,))
     chex.assert_shape(obs.action_mask, (1 + env.K * env.L,))
-    chex.assert_tree_all_finite((obs.unit, obs.targets, obs.options, obs.reserve))
+    chex.assert_tree_all_finite((obs.unit, obs.targets, obs.options, obs.later, obs.reserve))
+
+
+def test_later_units_features(env):
+    """``later`` holds exactly the units after the current one with an allowed path to the target: flag,
+    firepower and least travel time as documented; the targets' reach feature is their firepower over ``Zs``."""
+    reset, step = jax.jit(env.reset_to), jax.jit(env.step)
+    for s in range(4):
+        state, obs = reset(s)
+        der = jax.tree_util.tree_map(lambda x: np.asarray(x[s]), env.data.der)
+        zs = np.asarray(env.data.scen.target_fp[s])
+        kreal = float(np.asarray(env.data.scen.target_mask[s]).sum())
+        nreal = float(np.asarray(env.data.scen.unit_mask[s]).sum())
+        for i in range(env.N):
+            later = np.asarray(obs.later)
+            can = der.allowed.any(-1) & (np.arange(env.N) > i)[:, None]
+            assert np.array_equal(later[..., 0] == 1.0, can), (s, i)
+            assert np.all(later[~can] == 0.0)
+            zrel = der.Z / (der.S0 / nreal)
+            np.testing.assert_allclose(later[..., 1], np.where(can, zrel[:, None], 0.0), rtol=1e-5)
+            least_c = np.where(der.allowed, der.c, np.inf).min(-1)
+            np.testing.assert_allclose(later[..., 6], np.where(can, least_c * kreal / der.T0, 0.0), rtol=1e-5)
+            reach = np.where(can, der.Z[:, None], 0.0).sum(0)
+            np.testing.assert_allclose(np.asarray(obs.targets[:, 13]), reach / zs, rtol=1e-5, atol=1e-7)
+            state, obs, _, _, _ = step(state, 0)
+        assert not np.asarray(obs.later).any()  # done: nothing is left to come
 
 
 def test_masks_hide_exactly_the_named_actions(env):

@@ -83,6 +83,37 @@ def test_ehr_state_resets_at_episode_start(small):
     assert not np.allclose(np.asarray(h2), np.asarray(h0))  # without a reset the history matters
 
 
+def test_sequence_pass_equals_step_by_step(small):
+    """The loss's pass over a sequence (embeddings and heads of all steps at once, only the GRU scanned) gives
+    the logits and values of applying the network one step at a time, resets included."""
+    p, data = small
+    cfg = TrainConfig(**TINY)
+    env = AssignmentEnv(p, data)
+    states = jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios)
+    obs_seq, resets = [], []
+    for t in range(2 * env.N):  # two episodes per environment: a reset inside the sequence
+        obs = jax.vmap(env.observe)(states)
+        obs_seq.append(obs)
+        resets.append(jnp.full((2,), t % env.N == 0))
+        states, _, done, _ = jax.vmap(env.step_state)(states, jnp.ones((2,), jnp.int32))
+        states = jax.tree_util.tree_map(lambda f, o: jnp.where(done.reshape((-1,) + (1,) * (o.ndim - 1)), f, o),
+                                        jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios), states)
+    seq = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *obs_seq)
+    resets = jnp.stack(resets)
+    params, net, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
+    h0 = jax.random.normal(jax.random.PRNGKey(4), (2, cfg.hidden))
+    h, want_l, want_v = h0, [], []
+    for t in range(resets.shape[0]):
+        h, lg, v = net.apply(params, h, jax.tree_util.tree_map(lambda x: x[t], seq), resets[t])
+        want_l.append(lg)
+        want_v.append(v)
+    emb = net.apply(params, seq, method=net.embed)
+    _, ctx = jax.lax.scan(lambda hh, xs: net.apply(params, hh, *xs, method=net.memory), h0, (emb.x, resets))
+    logits, value = net.apply(params, emb, ctx, seq, method=net.head)
+    np.testing.assert_allclose(np.asarray(logits), np.asarray(jnp.stack(want_l)), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(value), np.asarray(jnp.stack(want_v)), rtol=1e-4, atol=1e-4)
+
+
 def test_masked_actions_are_never_sampled(small):
     p, data = small
     cfg = TrainConfig(**TINY)
@@ -143,6 +174,13 @@ def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
         load_policy(str(tmp_path / "junk.msgpack"))
     with pytest.raises(ValueError, match="does not exist"):
         load_policy(str(tmp_path / "missing.msgpack"))
+    # A file of the earlier format (its network read another observation) is named as such, not mis-loaded.
+    from flax import serialization
+
+    blob = serialization.msgpack_restore(open(f, "rb").read())
+    (tmp_path / "v1.msgpack").write_bytes(serialization.msgpack_serialize({**blob, "format": "wta-jax-policy-v1"}))
+    with pytest.raises(ValueError, match="earlier wta-jax .*retrain"):
+        load_policy(str(tmp_path / "v1.msgpack"))
 
 
 def test_variants_differ_only_in_configuration(small):
@@ -234,4 +272,9 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     bad = tmp_path / "bad.json"
     assert wta_main(["plan", "--set", str(set_path), "--temperature", "0", "--out", str(bad)]) == 2
     assert "--temperature must be positive" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="temperature must be positive"):  # the library refuses it too
+        plan_set(load_policy(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                          "checkpoints", "default", "params.msgpack")),
+                 set_params(zug_set), make_env_data(scenarios_from_set(zug_set), set_params(zug_set)), 4,
+                 temperature=-1.0)
     assert not bad.exists()

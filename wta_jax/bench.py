@@ -178,8 +178,9 @@ def matmul_rate(n: int = 2048) -> float:
     return 2.0 * n ** 3 / _timeit(f, a, repeat=5)
 
 
-def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -> dict:
-    """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size."""
+def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, repeats: int = 3) -> dict:
+    """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size: the
+    best of ``repeats`` timed chunks of ``updates`` updates after a compiled first chunk."""
     d = _bench_set("s1", 100, seed)  # before JAX starts (forked workers)
     import jax
 
@@ -202,14 +203,17 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2) -
         runner, m = trainer.run_chunk(runner)
         jax.block_until_ready(m)
         first = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        runner, m = trainer.run_chunk(runner)
-        jax.block_until_ready(m)
-        sec = time.perf_counter() - t1
+        times = []
+        for _ in range(repeats):  # this CPU's speed wanders; the best of a few timed chunks
+            t1 = time.perf_counter()
+            runner, m = trainer.run_chunk(runner)
+            jax.block_until_ready(m)
+            times.append(time.perf_counter() - t1)
+        sec = min(times)
         steps = cfg.num_steps * e * updates
         per_step = network_flops_per_env_step(cfg, runner, e)
         row = {"num_envs": e, "env_steps_per_second": steps / sec, "first_chunk_seconds": first,
-               "compile_seconds_estimate": first - sec, "flops_per_env_step": per_step,
+               "compile_seconds_estimate": first - sec, "timed_seconds": times, "flops_per_env_step": per_step,
                "matmul_share": per_step * steps / sec / rate, "peak_rss_mib": peak_rss_mib()}
         out["runs"].append(row)
         print(f"num_envs {e:5d}: {steps / sec:9,.0f} env steps/s (rollout + update + NPE), compile ~"

@@ -130,4 +130,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m wta_jax.cli`: run the imported module's main, whose COMMANDS the later commands register into
+    # (this file, run as __main__, is a second copy of the module).
+    from wta_jax.cli import main as _main
+
+    sys.exit(_main())

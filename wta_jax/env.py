@@ -20,11 +20,16 @@ not depend on them):
 * ``targets [K, T]`` -- each target's group so far: ``Zs / mean Zs``, raw firepower / ``Zs``, effective
   firepower / ``(z_min Zs)``, remaining need / ``Zs``, headroom ``(z_max Zs - raw) / Zs``, counts of units,
   hq, zh and bz (/ 4), group time, threat and dynamic impact (each times ``K`` over its normaliser), max web,
-  target mask.
+  raw firepower of the later units that can reach it / ``Zs``, remaining need over that firepower (capped at
+  4), target mask, empty-group flag.
 * ``options [K, L, O]`` -- each (target, path) of the current unit: the change of ``J`` if taken, and its
   four weighted parts and the change of the violation, then ``c``, ``m``, ``de`` (times ``K`` over their
   normalisers), ``web``, ``Pdes``, ``Ele``, ``dis / Lref``, ``cong``, ``exposed / l0``, ``danger``, whether the
   target would then be covered, the path's rank ``k / L``, and the action mask.
+* ``later [N, K, F]`` -- what is still to come, per (unit, target): 1 where the unit is assigned after the
+  current one and has an allowed path to the target (every feature is 0 elsewhere), its firepower
+  ``Z / mean Z``, type one-hot (4), and over its allowed paths to the target the least ``c``, ``m``, ``de``
+  (times ``K`` over their normalisers) and the least ``web``. A policy pools it over units (a set of any size).
 * ``reserve [R]`` -- the reserve option: change of ``J`` (always 0) and the unit's share of unassigned force.
 * ``action_mask [1 + K L]`` -- legal actions.
 * ``J_now []`` -- ``J`` of the plan so far: the return still to come is ``J_now - J_final``.
@@ -38,19 +43,22 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from wta_jax.model import (Derived, Figures, Groups, Scenario, figures_from_groups, group_stats)
+from wta_jax.model import (Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
+                           target_terms)
 from wta_jax.params import BZ, HQ, ZH, Params
 
 UNIT_FEATURES = 12
-TARGET_FEATURES = 15
+TARGET_FEATURES = 17
 OPTION_FEATURES = 22
 RESERVE_FEATURES = 2
+LATER_FEATURES = 10
 
 
 class Observation(NamedTuple):
     unit: chex.Array  # [U]
     targets: chex.Array  # [K, T]
     options: chex.Array  # [K, L, O]
+    later: chex.Array  # [N, K, F] the units still to come, per target
     reserve: chex.Array  # [R]
     action_mask: chex.Array  # [1 + K * L] bool
     J_now: chex.Array  # [] J of the plan so far (the return to go is J_now - J_final)
@@ -74,10 +82,12 @@ class StepInfo(NamedTuple):
 
 @struct.dataclass
 class EnvData:
-    """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``)."""
+    """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``), and
+    the step-independent part of the ``later`` observation (:func:`later_table`, ``[S, N, K, F]``)."""
 
     scen: Scenario
     der: Derived
+    later: chex.Array
 
     @property
     def num_scenarios(self) -> int:
@@ -161,33 +171,19 @@ class AssignmentEnv:
         zs = scen.target_fp
         tm = scen.target_mask.astype(jnp.float32)
         kreal = jnp.maximum(tm.sum(), 1.0)
-        cur = figures_from_groups(scen, der, g, p)
-
-        # Each option's groups: target j's aggregates with unit i added by path k.
-        def with_unit(j: chex.Array, k: chex.Array) -> Groups:
-            hit = jnp.arange(K) == j
-            upd = lambda x, v: jnp.where(hit, v, x)  # noqa: E731
-            return g.replace(
-                raw=upd(g.raw, g.raw[j] + der.Z[i]), n_units=upd(g.n_units, g.n_units[j] + 1.0),
-                hqnum=upd(g.hqnum, g.hqnum[j] + (ut == HQ)), zhnum=upd(g.zhnum, g.zhnum[j] + (ut == ZH)),
-                bznum=upd(g.bznum, g.bznum[j] + (ut == BZ)),
-                cmax=upd(g.cmax, jnp.maximum(g.cmax[j], der.c[i, j, k])),
-                webmax=upd(g.webmax, jnp.maximum(g.webmax[j], der.web[i, j, k])),
-                Msum=upd(g.Msum, g.Msum[j] + der.m[i, j, k]), Desum=upd(g.Desum, g.Desum[j] + der.de[i, j, k]),
-                dis_sum=upd(g.dis_sum, g.dis_sum[j] + scen.dis[i, j, k]),
-                bad=g.bad + (~der.allowed[i, j, k]).astype(jnp.float32))
-
-        jj, kk = jnp.meshgrid(jnp.arange(K), jnp.arange(L), indexing="ij")
-        newg = jax.vmap(jax.vmap(with_unit))(jj, kk)  # fields [K, L, K]
-        newf = jax.vmap(jax.vmap(lambda gg: figures_from_groups(scen, der, gg, p)))(newg)  # [K, L]
+        # Each option (j, k) changes only target j's group: its terms with unit i added by path k, [K, L].
+        # J separates over targets (MODEL.md section 4), so the change of J is the change of those terms.
+        col = lambda x: x[:, None]  # noqa: E731  [K] -> [K, 1]
+        added = g.replace(raw=col(g.raw) + der.Z[i], hqnum=col(g.hqnum) + (ut == HQ),
+                          zhnum=col(g.zhnum) + (ut == ZH), bznum=col(g.bznum) + (ut == BZ),
+                          cmax=jnp.maximum(col(g.cmax), der.c[i]), webmax=jnp.maximum(col(g.webmax), der.web[i]))
+        old, new = target_terms(g, zs, p), target_terms(added, col(zs), p)
         b = p.beta
-        dJ = newf.J - cur.J
-        parts = [b[0] * (newf.T - cur.T) / der.T0, b[1] * (newf.M - cur.M) / der.M0,
-                 -b[2] * (newf.S - cur.S) / der.S0, b[3] * (newf.De - cur.De) / der.De0, newf.V - cur.V]
-        F_new = (g.raw[:, None] + der.Z[i]) * (1.0 + p.hq_gain * (g.hqnum[:, None] + (ut == HQ))
-                                               + p.zh_gain * (1.0 - jnp.maximum(g.webmax[:, None], der.web[i]))
-                                               * (g.zhnum[:, None] + (ut == ZH)))
-        covered = (F_new >= p.z_min * zs[:, None]).astype(jnp.float32)
+        parts = [b[0] * (new.t - col(old.t)) / der.T0, b[1] * der.m[i] / der.M0,
+                 -b[2] * (-der.Z[i] + p.eta * (new.over - col(old.over))) / der.S0, b[3] * der.de[i] / der.De0,
+                 new.V - col(old.V) + (~der.allowed[i]).astype(jnp.float32)]
+        dJ = parts[0] + parts[1] + parts[2] + parts[3] + p.lam * parts[4]
+        covered = (new.F >= p.z_min * zs[:, None]).astype(jnp.float32)
         optf = jnp.stack([
             dJ, *parts,
             der.c[i] * kreal / der.T0, der.m[i] * kreal / der.M0, der.de[i] * kreal / der.De0,
@@ -199,13 +195,15 @@ class AssignmentEnv:
             jnp.broadcast_to(zs[:, None] / jnp.maximum(jnp.sum(zs * tm) / kreal, 1e-6), (K, L)),
         ], axis=-1)
         optf = jnp.where(opt[..., None], optf, 0.0)
-        F = g.raw * (1.0 + p.hq_gain * g.hqnum + p.zh_gain * (1.0 - g.webmax) * g.zhnum)
+        F = old.F
         need = jnp.maximum(0.0, p.z_min * zs - F) * tm
+        later_f, reach = self._later(state)
         tgt = jnp.stack([
             zs / jnp.maximum(jnp.sum(zs * tm) / kreal, 1e-6), g.raw / zs, F / (p.z_min * zs), need / zs,
             (p.z_max * zs - g.raw) / zs, g.n_units / 4, g.hqnum / 4, g.zhnum / 4, g.bznum / 4,
-            g.cmax / (1.0 + p.bz_gain * g.bznum) * kreal / der.T0, g.Msum * kreal / der.M0,
-            g.Desum * kreal / der.De0, g.webmax, tm, (g.n_units == 0).astype(jnp.float32),
+            old.t * kreal / der.T0, g.Msum * kreal / der.M0,
+            g.Desum * kreal / der.De0, g.webmax, reach / zs, jnp.minimum(need / jnp.maximum(reach, 1e-6), 4.0),
+            tm, (g.n_units == 0).astype(jnp.float32),
         ], axis=-1) * tm[:, None]
         later = (jnp.arange(self.N) >= state.step) & scen.unit_mask
         unassigned = jnp.sum(jnp.where(later, der.Z, 0.0))
@@ -217,7 +215,33 @@ class AssignmentEnv:
                        jnp.sum(need) / der.S0, scen.unit_mask[i].astype(jnp.float32)]),
         ])
         reserve = jnp.stack([jnp.zeros(()), der.Z[i] / jnp.maximum(unassigned, 1e-6)])
-        return Observation(unit=unit, targets=tgt, options=optf, reserve=reserve, action_mask=mask, J_now=state.J)
+        return Observation(unit=unit, targets=tgt, options=optf, later=later_f, reserve=reserve, action_mask=mask,
+                           J_now=state.J)
+
+    def _later(self, state: State) -> tuple[chex.Array, chex.Array]:
+        """``later [N, K, F]`` (see the module docstring) and the later units' raw firepower per target ``[K]``."""
+        after = (jnp.arange(self.N) > state.step) & state.scen.unit_mask  # [N], strictly after the current unit
+        feats = jnp.where(after[:, None, None], self.data.later[state.index], 0.0)
+        reach = jnp.sum(jnp.where(feats[..., 0] > 0, state.der.Z[:, None], 0.0), 0)  # [K]
+        return feats, reach
+
+
+def later_table(scen: Scenario, der: Derived) -> chex.Array:
+    """``[N, K, F]``: the step-independent part of the ``later`` observation of one scenario (every unit
+    counted; :meth:`AssignmentEnv.observe` keeps the units after the current one)."""
+    ok = der.allowed & scen.unit_mask[:, None, None] & scen.target_mask[None, :, None]  # [N, K, L]
+    can = ok.any(-1)  # [N, K]
+    least = lambda x: jnp.min(jnp.where(ok, x, jnp.inf), -1)  # noqa: E731  [N, K]
+    n, k = can.shape
+    kreal = jnp.maximum(scen.target_mask.sum(), 1)
+    nreal = jnp.maximum(scen.unit_mask.sum(), 1)
+    zrel = der.Z / jnp.maximum(der.S0 / nreal, 1e-6)
+    unit = jnp.broadcast_to(jnp.concatenate([zrel[:, None], jax.nn.one_hot(scen.unit_type, 4)], -1)[:, None],
+                            (n, k, 5))
+    pair = jnp.stack([least(der.c) * kreal / der.T0, least(der.m) * kreal / der.M0,
+                      least(der.de) * kreal / der.De0, least(der.web)], -1)  # [N, K, 4]
+    feats = jnp.concatenate([jnp.ones((n, k, 1)), unit, pair], -1)
+    return jnp.where(can[..., None], feats, 0.0).astype(jnp.float32)
 
 
 def initial_J(params: Params, scen: Scenario) -> chex.Array:
@@ -228,4 +252,5 @@ def initial_J(params: Params, scen: Scenario) -> chex.Array:
 def make_env_data(scen: Scenario, params: Params) -> EnvData:
     from wta_jax.model import derive_set
 
-    return EnvData(scen=scen, der=derive_set(scen, params))
+    der = derive_set(scen, params)
+    return EnvData(scen=scen, der=der, later=jax.jit(jax.vmap(later_table))(scen, der))

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from typing import Mapping
 
+from typing import NamedTuple
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -199,20 +201,33 @@ def group_stats(scen: Scenario, der: Derived, target: chex.Array, path: chex.Arr
     )
 
 
+class TargetTerms(NamedTuple):
+    """The per-target terms of section 4 (elementwise over any shape of groups): ``J`` is their weighted sum."""
+
+    t: chex.Array  # group time t_j
+    F: chex.Array  # effective firepower F_j
+    over: chex.Array  # max(0, F_j - Zs_j), the engaged part of s_force
+    V: chex.Array  # the target's violation (without not-allowed paths)
+
+
+def target_terms(g: Groups, zs: chex.Array, p: Params) -> TargetTerms:
+    """Section 4 per target, from group aggregates ``g`` and target firepower ``zs`` (broadcastable)."""
+    F = g.raw * (1.0 + p.hq_gain * g.hqnum + p.zh_gain * (1.0 - g.webmax) * g.zhnum)
+    V = (jnp.maximum(0.0, p.z_min * zs - F) + jnp.maximum(0.0, g.raw - p.z_max * zs)) / zs
+    return TargetTerms(t=g.cmax / (1.0 + p.bz_gain * g.bznum), F=F, over=jnp.maximum(0.0, F - zs), V=V)
+
+
 def figures_from_groups(scen: Scenario, der: Derived, g: Groups, p: Params) -> Figures:
     """Section 4 from the group aggregates. Padded targets contribute nothing."""
     tm = scen.target_mask.astype(jnp.float32)
-    zs = scen.target_fp
-    t_j = g.cmax / (1.0 + p.bz_gain * g.bznum)
-    gain = 1.0 - g.webmax
-    F = g.raw * (1.0 + p.hq_gain * g.hqnum + p.zh_gain * gain * g.zhnum)
-    S = (der.S0 - jnp.sum(g.raw * tm)) + p.eta * jnp.sum(tm * jnp.maximum(0.0, F - zs))
-    V = jnp.sum(tm * (jnp.maximum(0.0, p.z_min * zs - F) + jnp.maximum(0.0, g.raw - p.z_max * zs)) / zs) + g.bad
-    T, M, De = jnp.sum(tm * t_j), jnp.sum(tm * g.Msum), jnp.sum(tm * g.Desum)
+    tt = target_terms(g, scen.target_fp, p)
+    S = (der.S0 - jnp.sum(g.raw * tm)) + p.eta * jnp.sum(tm * tt.over)
+    V = jnp.sum(tm * tt.V) + g.bad
+    T, M, De = jnp.sum(tm * tt.t), jnp.sum(tm * g.Msum), jnp.sum(tm * g.Desum)
     b = p.beta
     J = b[0] * T / der.T0 + b[1] * M / der.M0 + b[2] * (1.0 - S / der.S0) + b[3] * De / der.De0 + p.lam * V
     return Figures(J=J, T=T, M=M, S=S, De=De, V=V, feasible=V <= FEASIBLE_TOL, path_length=jnp.sum(g.dis_sum),
-                   makespan=jnp.max(tm * t_j))
+                   makespan=jnp.max(tm * tt.t))
 
 
 def cost(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex.Array) -> Figures:

@@ -27,7 +27,8 @@ from wta_jax.model import cost
 from wta_jax.params import Params
 from wta_jax.train import TrainConfig
 
-FORMAT = "wta-jax-policy-v1"
+FORMAT = "wta-jax-policy-v2"  # v2: the observation and network gained the later-units set
+OLD_FORMATS = ("wta-jax-policy-v1",)
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
 
 
@@ -56,6 +57,9 @@ def load_policy(path: str) -> Policy:
             blob = serialization.msgpack_restore(fh.read())
     except Exception as exc:  # msgpack raises several kinds for damaged files
         raise WtaFileError(f"cannot read parameter file {path}: {exc}") from exc
+    if isinstance(blob, dict) and blob.get("format") in OLD_FORMATS:
+        raise WtaFileError(f"{path} was written by an earlier wta-jax ({blob['format']}) whose network reads "
+                           f"another observation; retrain it with this version ({FORMAT})")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
     cfg_dict = json.loads(blob["train_config"])
@@ -137,6 +141,8 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     soon as the plan is feasible; feasible plans are untouched) -- the policy's plan, made feasible where a few
     single moves can.
     """
+    if not temperature > 0:
+        raise ValueError(f"the sampling temperature must be positive, not {temperature}")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
     batch = max(1, batch // max(samples, 1))

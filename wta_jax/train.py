@@ -127,11 +127,14 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
     def loss_fn(params, seq: Transition, adv, targets, ent_coef):
         """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state."""
 
-        def step(h, t):
-            h, logits, value = net.apply(params, h, t.obs, t.reset)
-            return h, (logits, value)
+        # Only the GRU is sequential: embeddings and heads run on all seq_len x B steps at once.
+        emb = net.apply(params, seq.obs, method=net.embed)
 
-        _, (logits, value) = jax.lax.scan(step, seq.h[0], seq)
+        def step(h, xs):
+            return net.apply(params, h, *xs, method=net.memory)
+
+        _, ctx = jax.lax.scan(step, seq.h[0], (emb.x, seq.reset))
+        logits, value = net.apply(params, emb, ctx, seq.obs, method=net.head)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, seq.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - seq.log_prob)
