@@ -183,13 +183,13 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     from wta_jax.model import cost_set, scenarios_from_set
     from wta_jax.plan import load_policy, plan_set
 
+    if cfg.temperature <= 0:  # before any loading; plan_set refuses it too, without naming the option
+        raise ValueError(f"--temperature must be positive, got {cfg.temperature}")
     policy = load_policy(cfg.params)
     data = load_set(cfg.set)
     p = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
-    if cfg.temperature <= 0:
-        raise ValueError(f"--temperature must be positive, got {cfg.temperature}")
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
                             temperature=cfg.temperature)
     dt = time.perf_counter() - t0

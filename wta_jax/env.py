@@ -205,8 +205,8 @@ class AssignmentEnv:
             g.Desum * kreal / der.De0, g.webmax, reach / zs, jnp.minimum(need / jnp.maximum(reach, 1e-6), 4.0),
             tm, (g.n_units == 0).astype(jnp.float32),
         ], axis=-1) * tm[:, None]
-        later = (jnp.arange(self.N) >= state.step) & scen.unit_mask
-        unassigned = jnp.sum(jnp.where(later, der.Z, 0.0))
+        to_assign = (jnp.arange(self.N) >= state.step) & scen.unit_mask  # this unit and the later ones
+        unassigned = jnp.sum(jnp.where(to_assign, der.Z, 0.0))
         nreal = jnp.maximum(scen.unit_mask.sum(), 1)
         unit = jnp.concatenate([
             jax.nn.one_hot(ut, 4),

@@ -15,9 +15,7 @@ Example:
 """
 from __future__ import annotations
 
-from typing import Mapping
-
-from typing import NamedTuple
+from typing import Mapping, NamedTuple
 
 import chex
 import jax

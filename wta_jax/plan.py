@@ -62,9 +62,7 @@ def load_policy(path: str) -> Policy:
                            f"another observation; retrain it with this version ({FORMAT})")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    cfg_dict = json.loads(blob["train_config"])
-    cfg_dict.setdefault("train_lam", 0.0)  # written before train_lam existed: trained with the set's lam
-    cfg = TrainConfig(**cfg_dict)
+    cfg = TrainConfig(**json.loads(blob["train_config"]))  # v2 files always carry train_lam
     return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
 
 
