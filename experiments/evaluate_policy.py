@@ -1,9 +1,12 @@
 """Held-out evaluation of a trained policy against the exact optimum (issue: GSPPO quality targets).
 
-For each evaluation set (drawn with a seed the training never saw, on the training map and on a map the policy
-never trained on): solve exactly, plan greedily and with ``--samples``, and report the feasible share and the
-mean optimality gap ``J / J* - 1`` over scenarios where the plan is feasible (an infeasible plan is a
-failure, not a gap). Writes ``experiments/results/eval_<name>.json`` and prints a table.
+First the sampling temperature of ``--samples`` is chosen on a validation set (the training map, another
+seed: 500), never on the sets reported. Then for each evaluation set (drawn with a seed the training never
+saw, on the training map and on a map the policy never trained on): solve exactly, plan greedily, with
+``--samples`` (target sampling at the chosen temperature, and joint sampling at T = 1 for comparison), and
+with repair, and report the feasible share and the mean optimality gap ``J / J* - 1`` over scenarios where
+the plan is feasible (an infeasible plan is a failure, not a gap). Writes
+``experiments/results/eval_<name>.json`` and prints a table.
 
     python experiments/evaluate_policy.py --params checkpoints/default/params.msgpack
 """
@@ -33,30 +36,56 @@ def make_set(map_path, family, count, seed, out):
     return out
 
 
-def evaluate(params_path, set_path, samples, seed):
-    import jax
-
+def load(set_path):
     from wta_jax.env import make_env_data
-    from wta_jax.evaluate import gap_to_exact
     from wta_jax.io import load_set, set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.plan import load_policy, plan_set
     from wta_jax.solvers import solve
 
     d = load_set(set_path)
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
-    exact = solve("exact", p, data)
-    policy = load_policy(params_path)
+    return p, data, solve("exact", p, data)
+
+
+def decode(policy, p, data, exact, samples, seed, repair=False, temperature=1.0, sampling="target"):
+    """Plan the set once to compile, then time a second, identical call; figures against ``exact``."""
+    import jax
+
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.plan import plan_set
+
+    run = lambda: plan_set(policy, p, data, samples, jax.random.PRNGKey(seed), repair=repair,  # noqa: E731
+                           temperature=temperature, sampling=sampling)
+    run()
+    t0 = time.perf_counter()
+    t, q = run()
+    sec = time.perf_counter() - t0
+    return {**gap_to_exact(data, p, t, q, exact), "ms_per_scenario": 1000 * sec / data.num_scenarios}
+
+
+def choose_temperature(policy, val_path, samples, seed, temperatures):
+    """The sampling temperature with the least mean gap (feasible share first) on the validation set."""
+    p, data, exact = load(val_path)
+    sweep = {}
+    for temp in temperatures:
+        sweep[temp] = decode(policy, p, data, exact, samples, seed, temperature=temp)
+        print(f"validation: best of {samples} at T = {temp:g}: feasible {sweep[temp]['feasible']:6.1%}, mean gap "
+              f"{100 * sweep[temp]['mean_gap']:.2f} %", flush=True)
+    best = min(temperatures, key=lambda t: (-sweep[t]["feasible"], sweep[t]["mean_gap"]))
+    return best, {str(t): v for t, v in sweep.items()}
+
+
+def evaluate(policy, set_path, samples, seed, temperature):
+    p, data, exact = load(set_path)
     out = {"set": os.path.basename(set_path), "scenarios": int(data.num_scenarios),
            "exact_seconds_per_scenario": exact.seconds_per_scenario, "exact_feasible": float(exact.found.mean())}
-    for label, s, rep in (("greedy", 0, False), (f"samples{samples}", samples, False),
-                          ("greedy+repair", 0, True), (f"samples{samples}+repair", samples, True)):
-        plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)  # compile
-        t0 = time.perf_counter()
-        t, q = plan_set(policy, p, data, s, jax.random.PRNGKey(seed), repair=rep)
-        sec = time.perf_counter() - t0
-        out[label] = {**gap_to_exact(data, p, t, q, exact), "ms_per_scenario": 1000 * sec / data.num_scenarios}
+    for label, s, rep, kw in (("greedy", 0, False, {}),
+                              (f"samples{samples}", samples, False, {"temperature": temperature}),
+                              (f"samples{samples}-joint-T1", samples, False, {"sampling": "joint"}),
+                              ("greedy+repair", 0, True, {}),
+                              (f"samples{samples}+repair", samples, True, {"temperature": temperature})):
+        out[label] = decode(policy, p, data, exact, s, seed, repair=rep, **kw)
     return out
 
 
@@ -66,26 +95,43 @@ def main(argv=None):
     ap.add_argument("--family", default="s1")
     ap.add_argument("--count", type=int, default=256)
     ap.add_argument("--seed", type=int, default=999, help="seed of the held-out sets (training used 0)")
+    ap.add_argument("--val-seed", type=int, default=500, help="seed of the validation set that picks T")
     ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--temperatures", default="2,5,10,20",
+                    help="sampling temperatures tried on the validation set (one value: no sweep)")
     ap.add_argument("--name", default="default")
     args = ap.parse_args(argv)
+    from wta_jax.plan import load_policy
+
+    policy = load_policy(args.params)
     res_dir = os.path.join(HERE, "results")
     os.makedirs(res_dir, exist_ok=True)
+    temps = [float(t) for t in args.temperatures.split(",")]
+    sweep = {}
+    if len(temps) == 1:
+        temperature = temps[0]
+    else:
+        val = make_set(None, args.family, args.count, args.val_seed,
+                       os.path.join(res_dir, f"validation_{args.family}_{args.val_seed}.npz"))
+        temperature, sweep = choose_temperature(policy, val, args.samples, args.seed, temps)
+        print(f"chosen on the validation set: T = {temperature:g}")
     sets = {"helsinki_kluuvi (training map)": make_set(None, args.family, args.count, args.seed,
                                                        os.path.join(res_dir, f"heldout_{args.family}_{args.seed}.npz")),
             "zug_bahnhof (never trained on)": make_set(SECOND_MAP, args.family, args.count, args.seed,
                                                       os.path.join(res_dir, f"zug_{args.family}_{args.seed}.npz"))}
     results = {}
     for name, path in sets.items():
-        r = evaluate(args.params, path, args.samples, args.seed)
+        r = evaluate(policy, path, args.samples, args.seed, temperature)
         results[name] = r
-        for label in ("greedy", f"samples{args.samples}", "greedy+repair", f"samples{args.samples}+repair"):
-            x = r[label]
-            print(f"{name:32s} {label:10s} feasible {x['feasible']:6.1%}  mean gap {100 * x['mean_gap']:6.2f} %  "
+        for label, x in r.items():
+            if not isinstance(x, dict):
+                continue
+            print(f"{name:32s} {label:22s} feasible {x['feasible']:6.1%}  mean gap {100 * x['mean_gap']:6.2f} %  "
                   f"median {100 * x['median_gap']:6.2f} %  p90 {100 * x['p90_gap']:6.2f} %  "
                   f"{x['ms_per_scenario']:.3f} ms/scenario")
     with open(os.path.join(res_dir, f"eval_{args.name}.json"), "w") as fh:
-        json.dump({"params": args.params, "args": vars(args), "results": results}, fh, indent=2)
+        json.dump({"params": args.params, "args": vars(args), "temperature": temperature,
+                   "validation_sweep": sweep, "results": results}, fh, indent=2)
     return results
 
 

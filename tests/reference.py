@@ -40,6 +40,7 @@ def reference_cost(sc: dict, p: dict, target, path) -> dict:
     S0 = sum(Z)
     T = M = De = V = 0.0
     excess = 0.0
+    short = 0  # targets short of coverage (what the environment's cover penalty counts)
     reserve = sum(Z[i] for i in range(n) if target[i] < 0)
     makespan = 0.0
     path_length = 0.0
@@ -65,10 +66,12 @@ def reference_cost(sc: dict, p: dict, target, path) -> dict:
         F = raw * (1 + p["hq_gain"] * hq + p["zh_gain"] * gain * zh)
         excess += max(0.0, F - fp[j])
         V += (max(0.0, p["z_min"] * fp[j] - F) + max(0.0, raw - p["z_max"] * fp[j])) / fp[j]
+        short += (p["z_min"] * fp[j] - F) / fp[j] > 1e-5
     S = reserve + p["eta"] * excess
     b = p["beta"]
     J = b[0] * T / T0 + b[1] * M / M0 + b[2] * (1 - S / S0) + b[3] * De / De0 + p["lam"] * V
-    return dict(J=J, T=T, M=M, S=S, De=De, V=V, feasible=V == 0, path_length=path_length, makespan=makespan)
+    return dict(J=J, T=T, M=M, S=S, De=De, V=V, feasible=V == 0, path_length=path_length, makespan=makespan,
+                short=short)
 
 
 def random_scenario_arrays(rng: np.random.Generator, n: int, k: int, l: int, day: int | None = None) -> dict:

@@ -198,6 +198,42 @@ def test_return_equals_minus_J_up_to_scenario_constant(env):
         assert float(info.figures.J) == pytest.approx(float(fig.J[0]), abs=1e-5)
 
 
+def test_cover_penalty_shapes_every_cost_the_policy_sees(random_set, env):
+    """With ``cover_penalty = kappa`` the environment's cost is ``J + kappa * (targets short of coverage)``
+    (counted by the loop reference): the return, ``J_now`` and every legal option's first feature agree with
+    it, while the reported figures stay MODEL.md's ``J``."""
+    scens, _ = random_set
+    kappa = 0.7
+    shaped = AssignmentEnv(env.params, env.data, cover_penalty=kappa)
+    reset, step = jax.jit(shaped.reset_to), jax.jit(shaped.step)
+    rng = np.random.default_rng(8)
+    flips = 0
+    for s in range(8):
+        state, obs = reset(s)
+        const = float(initial_J(env.params, jax.tree_util.tree_map(lambda x: x[s], env.data.scen)))
+        const += kappa * env.K  # every target starts short
+        assert float(obs.J_now) == pytest.approx(const, abs=1e-5)
+        total = 0.0
+        for _ in range(env.N):
+            legal = np.flatnonzero(np.asarray(obs.action_mask))
+            for a in legal[1:]:
+                _, _, r, _, _ = step(state, int(a))
+                j, k = (a - 1) // env.L, (a - 1) % env.L
+                assert float(obs.options[j, k, 0]) == pytest.approx(-float(r), abs=1e-5)
+            a = int(rng.choice(legal))
+            state, obs, r, done, info = step(state, a)
+            total += float(r)
+            ref = reference_cost(scens[s], env.params.to_dict(), np.asarray(state.target), np.asarray(state.path))
+            assert float(obs.J_now) == pytest.approx(ref["J"] + kappa * ref["short"], abs=1e-4)
+            assert float(info.figures.J) == pytest.approx(ref["J"], abs=1e-4)
+            flips += ref["short"] < env.K
+        assert bool(done)
+        assert total == pytest.approx(const - float(obs.J_now), abs=1e-4)
+    assert flips > 0  # some steps covered a target, so the penalty did change
+    with pytest.raises(ValueError, match="cover_penalty"):
+        AssignmentEnv(env.params, env.data, cover_penalty=-1.0)
+
+
 def test_reset_J_is_the_all_reserve_cost(env):
     """reset_state's closed-form J equals the cost of the all-reserve plan, scenario by scenario."""
     p = env.params

@@ -16,7 +16,7 @@ from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.npe import npe
-from wta_jax.plan import Policy, export_policy, load_policy, plan_set
+from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set, sample_action
 from wta_jax.run import Trainer, train_run
 from wta_jax.train import TrainConfig, make_parts
 
@@ -124,12 +124,30 @@ def test_masked_actions_are_never_sampled(small):
     _, logits, _ = net.apply(params, net.initial_carry(1), obs, jnp.ones((1,), bool))
     samples = jax.random.categorical(jax.random.PRNGKey(0), logits[0], shape=(20000,))
     assert mask[0][np.asarray(samples)].all() and (~mask[0]).sum() > 5
-    t, q = plan_set(Policy(cfg, params), p, data, samples=32)
-    allowed = np.asarray(data.der.allowed)
-    for s in range(t.shape[0]):
-        for i in range(t.shape[1]):
-            if t[s, i] >= 0:
-                assert allowed[s, i, t[s, i], q[s, i]]
+    many = jnp.repeat(logits, 4000, 0)
+    L = obs.options.shape[-2]
+    for sampling in SAMPLING:
+        for temperature in (3.0, 1e12):  # even where every legal logit / T is ~0
+            drawn = np.asarray(sample_action(jax.random.PRNGKey(2), many, L, temperature, sampling))
+            assert mask[0][drawn].all(), (sampling, temperature)
+            assert len(np.unique(drawn)) > 1
+    # "target" sampling: each drawn target by its most likely path; reserve and every target with a legal path
+    # get drawn at a high temperature.
+    drawn = np.asarray(sample_action(jax.random.PRNGKey(2), many, L, 3.0, "target"))
+    opt = np.asarray(logits[0, 1:]).reshape(-1, L)
+    legal_targets = np.flatnonzero(mask[0, 1:].reshape(-1, L).any(-1))
+    assert set(np.unique(np.where(drawn == 0, -1, (drawn - 1) // L))) == {-1, *legal_targets}
+    for a in drawn[drawn > 0]:
+        assert (a - 1) % L == int(np.argmax(opt[(a - 1) // L]))
+    with pytest.raises(ValueError, match="sampling"):
+        sample_action(jax.random.PRNGKey(2), many, L, 1.0, "nucleus")
+    for sampling in SAMPLING:
+        t, q = plan_set(Policy(cfg, params), p, data, samples=32, sampling=sampling)
+        allowed = np.asarray(data.der.allowed)
+        for s in range(t.shape[0]):
+            for i in range(t.shape[1]):
+                if t[s, i] >= 0:
+                    assert allowed[s, i, t[s, i], q[s, i]]
 
 
 def test_resume_equals_uninterrupted(small, tmp_path):
@@ -174,13 +192,15 @@ def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
         load_policy(str(tmp_path / "junk.msgpack"))
     with pytest.raises(ValueError, match="does not exist"):
         load_policy(str(tmp_path / "missing.msgpack"))
-    # A file of the earlier format (its network read another observation) is named as such, not mis-loaded.
+    # A file of an earlier format (its network read another observation) is named as such, not mis-loaded.
     from flax import serialization
 
     blob = serialization.msgpack_restore(open(f, "rb").read())
-    (tmp_path / "v1.msgpack").write_bytes(serialization.msgpack_serialize({**blob, "format": "wta-jax-policy-v1"}))
-    with pytest.raises(ValueError, match="earlier wta-jax .*retrain"):
-        load_policy(str(tmp_path / "v1.msgpack"))
+    for old in ("v1", "v2"):
+        (tmp_path / f"{old}.msgpack").write_bytes(
+            serialization.msgpack_serialize({**blob, "format": f"wta-jax-policy-{old}"}))
+        with pytest.raises(ValueError, match=f"earlier wta-jax \\(wta-jax-policy-{old}\\).*retrain"):
+            load_policy(str(tmp_path / f"{old}.msgpack"))
 
 
 def test_variants_differ_only_in_configuration(small):
@@ -248,6 +268,7 @@ def test_shipped_default_policy_loads_and_plans_legal_assignments(small):
                         "params.msgpack")
     policy = load_policy(path)
     assert policy.config.train_lam == 0.0  # trained with the set's lam
+    assert policy.config.train_cover == TrainConfig().train_cover  # and the default cover penalty
     t, q = plan_set(policy, p, data, samples=0)
     chex.assert_shape(t, (data.num_scenarios, data.scen.path_valid.shape[1]))
     allowed = np.asarray(data.der.allowed)
@@ -269,6 +290,12 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--temperature", "2.0",
                      "--out", str(out)]) == 0
     assert len(json.loads(out.read_text())) == zug_set["unit_type"].shape[0]
+    assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--sampling", "joint",
+                     "--out", str(out)]) == 0
+    from wta_jax.commands import PlanConfig
+    from wta_jax.plan import SAMPLE_TEMPERATURE
+
+    assert PlanConfig().temperature == SAMPLE_TEMPERATURE  # the command line's default is the library's
     bad = tmp_path / "bad.json"
     assert wta_main(["plan", "--set", str(set_path), "--temperature", "0", "--out", str(bad)]) == 2
     assert "--temperature must be positive" in capsys.readouterr().err

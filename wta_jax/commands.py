@@ -167,7 +167,10 @@ class PlanConfig:
     set: str = _f("scenarios.npz", "scenario set (.npz)")
     out: str = _f("plans.json", "output plan file (JSON)")
     samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
-    temperature: float = _f(1.0, "sampling temperature of the --samples rollouts (> 1: more diverse)")
+    temperature: float = _f(10.0, "sampling temperature of the --samples rollouts (> 1: more diverse; the "
+                                 "default is wta_jax.plan.SAMPLE_TEMPERATURE)")
+    sampling: str = _f("target", "target: sample who goes where, take the best path; joint: sample (target, path)",
+                       ["target", "joint"])
     seed: int = _f(0, "sampling seed")
     repair: bool = _f(False, "pass infeasible plans through single-move repair (feasible plans untouched)")
 
@@ -191,7 +194,7 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
-                            temperature=cfg.temperature)
+                            temperature=cfg.temperature, sampling=cfg.sampling)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))

@@ -9,6 +9,12 @@ Reward: ``r_t = J(plan before step t) - J(plan after step t)``, where units not 
 The return of an episode is therefore ``J(all reserve) - J(final plan)``; ``J(all reserve) = lam * z_min * K``
 is a constant of the scenario, so the return equals ``-J`` of the final plan up to that constant.
 
+Training may shape that cost with ``cover_penalty`` (``kappa``, 0 by default): the environment's cost is then
+``J + kappa * (number of targets short of coverage)``, everywhere it is used (reward, ``J_now``, the options'
+change of cost). The reason: ``lam V`` is proportional to the shortfall, so a target left 1 % short costs
+``lam * 0.01`` -- less than sending one more unit -- and a policy that learns ``J`` keeps such plans, which
+MODEL.md counts as failures. Every figure the environment reports (``StepInfo.figures``) is MODEL.md's.
+
 Everything is jit- and vmap-safe: no Python control flow on traced values, no host round trips.
 
 Observation fields (``N`` units, ``K`` targets, ``L`` paths; sizes may differ between sets, the features do
@@ -21,8 +27,8 @@ not depend on them):
   firepower / ``(z_min Zs)``, remaining need / ``Zs``, headroom ``(z_max Zs - raw) / Zs``, counts of units,
   hq, zh and bz (/ 4), group time, threat and dynamic impact (each times ``K`` over its normaliser), max web,
   raw firepower of the later units that can reach it / ``Zs``, remaining need over that firepower (capped at
-  4), target mask, empty-group flag.
-* ``options [K, L, O]`` -- each (target, path) of the current unit: the change of ``J`` if taken, and its
+  4), short-of-coverage flag, target mask, empty-group flag.
+* ``options [K, L, O]`` -- each (target, path) of the current unit: the change of the cost if taken, and its
   four weighted parts and the change of the violation, then ``c``, ``m``, ``de`` (times ``K`` over their
   normalisers), ``web``, ``Pdes``, ``Ele``, ``dis / Lref``, ``cong``, ``exposed / l0``, ``danger``, whether the
   target would then be covered, the path's rank ``k / L``, and the action mask.
@@ -32,7 +38,7 @@ not depend on them):
   (times ``K`` over their normalisers) and the least ``web``. A policy pools it over units (a set of any size).
 * ``reserve [R]`` -- the reserve option: change of ``J`` (always 0) and the unit's share of unassigned force.
 * ``action_mask [1 + K L]`` -- legal actions.
-* ``J_now []`` -- ``J`` of the plan so far: the return still to come is ``J_now - J_final``.
+* ``J_now []`` -- the cost of the plan so far: the return still to come is ``J_now - J_final``.
 """
 from __future__ import annotations
 
@@ -43,12 +49,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from wta_jax.model import (Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
+from wta_jax.model import (FEASIBLE_TOL, Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
                            target_terms)
 from wta_jax.params import BZ, HQ, ZH, Params
 
 UNIT_FEATURES = 12
-TARGET_FEATURES = 17
+TARGET_FEATURES = 18
 OPTION_FEATURES = 22
 RESERVE_FEATURES = 2
 LATER_FEATURES = 10
@@ -61,7 +67,7 @@ class Observation(NamedTuple):
     later: chex.Array  # [N, K, F] the units still to come, per target
     reserve: chex.Array  # [R]
     action_mask: chex.Array  # [1 + K * L] bool
-    J_now: chex.Array  # [] J of the plan so far (the return to go is J_now - J_final)
+    J_now: chex.Array  # [] cost of the plan so far (the return to go is J_now - J_final)
 
 
 @struct.dataclass
@@ -70,7 +76,7 @@ class State:
     step: chex.Array  # [] int32, the unit being assigned
     target: chex.Array  # [N] int32, -1 reserve (and not yet assigned)
     path: chex.Array  # [N] int32
-    J: chex.Array  # [] float32, J of the plan so far
+    J: chex.Array  # [] float32, the environment's cost of the plan so far (J when cover_penalty = 0)
     scen: Scenario  # this scenario's tensors
     der: Derived  # and its derived quantities
 
@@ -95,11 +101,15 @@ class EnvData:
 
 
 class AssignmentEnv:
-    """``reset``/``step`` over a scenario set held on the device. The params record is static."""
+    """``reset``/``step`` over a scenario set held on the device. The params record is static; so is
+    ``cover_penalty`` (see the module docstring)."""
 
-    def __init__(self, params: Params, data: EnvData):
+    def __init__(self, params: Params, data: EnvData, cover_penalty: float = 0.0):
+        if cover_penalty < 0:
+            raise ValueError(f"cover_penalty must be >= 0, not {cover_penalty}")
         self.params = params
         self.data = data
+        self.cover_penalty = float(cover_penalty)
         _, self.N, self.K, self.L = data.scen.path_valid.shape
         self.num_actions = 1 + self.K * self.L
 
@@ -119,9 +129,10 @@ class AssignmentEnv:
         der = jax.tree_util.tree_map(lambda x: x[index], self.data.der)
         target = jnp.full((self.N,), -1, jnp.int32)
         path = jnp.zeros((self.N,), jnp.int32)
-        # The all-reserve plan's J in closed form (no group statistics: auto-reset builds a fresh state for
-        # every environment at every step).
-        J = initial_J(self.params, scen).astype(jnp.float32)
+        # The all-reserve plan's cost in closed form (no group statistics: auto-reset builds a fresh state for
+        # every environment at every step). Every real target is short of coverage.
+        J = initial_J(self.params, scen) + self.cover_penalty * jnp.sum(scen.target_mask.astype(jnp.float32))
+        J = J.astype(jnp.float32)
         return State(index=jnp.asarray(index, jnp.int32), step=jnp.zeros((), jnp.int32), target=target,
                      path=path, J=J, scen=scen, der=der)
 
@@ -142,12 +153,18 @@ class AssignmentEnv:
         i = state.step
         target = state.target.at[i].set(j.astype(jnp.int32))
         path = state.path.at[i].set(k.astype(jnp.int32))
-        fig = figures_from_groups(state.scen, state.der, group_stats(state.scen, state.der, target, path),
-                                  self.params)
-        new = state.replace(step=i + 1, target=target, path=path, J=fig.J)
+        g = group_stats(state.scen, state.der, target, path)
+        fig = figures_from_groups(state.scen, state.der, g, self.params)
+        F = target_terms(g, state.scen.target_fp, self.params).F
+        J = fig.J + self.cover_penalty * jnp.sum(self._short(F, state.scen.target_fp) * state.scen.target_mask)
+        new = state.replace(step=i + 1, target=target, path=path, J=J)
         done = new.step >= self.N
-        reward = state.J - fig.J
+        reward = state.J - J
         return new, reward, done, StepInfo(figures=fig, index=state.index)
+
+    def _short(self, F: chex.Array, zs: chex.Array) -> chex.Array:
+        """1.0 where a target's effective firepower ``F`` falls short of ``z_min * zs`` (beyond float rounding)."""
+        return ((self.params.z_min * zs - F) / zs > FEASIBLE_TOL).astype(jnp.float32)
 
     # ------------------------------------------------------------------ observation
     def action_mask(self, state: State) -> chex.Array:
@@ -182,7 +199,9 @@ class AssignmentEnv:
         parts = [b[0] * (new.t - col(old.t)) / der.T0, b[1] * der.m[i] / der.M0,
                  -b[2] * (-der.Z[i] + p.eta * (new.over - col(old.over))) / der.S0, b[3] * der.de[i] / der.De0,
                  new.V - col(old.V) + (~der.allowed[i]).astype(jnp.float32)]
-        dJ = parts[0] + parts[1] + parts[2] + parts[3] + p.lam * parts[4]
+        short_old, short_new = self._short(old.F, zs), self._short(new.F, col(zs))
+        dJ = (parts[0] + parts[1] + parts[2] + parts[3] + p.lam * parts[4]
+              + self.cover_penalty * (short_new - col(short_old)))
         covered = (new.F >= p.z_min * zs[:, None]).astype(jnp.float32)
         optf = jnp.stack([
             dJ, *parts,
@@ -203,7 +222,7 @@ class AssignmentEnv:
             (p.z_max * zs - g.raw) / zs, g.n_units / 4, g.hqnum / 4, g.zhnum / 4, g.bznum / 4,
             old.t * kreal / der.T0, g.Msum * kreal / der.M0,
             g.Desum * kreal / der.De0, g.webmax, reach / zs, jnp.minimum(need / jnp.maximum(reach, 1e-6), 4.0),
-            tm, (g.n_units == 0).astype(jnp.float32),
+            short_old, tm, (g.n_units == 0).astype(jnp.float32),
         ], axis=-1) * tm[:, None]
         to_assign = (jnp.arange(self.N) >= state.step) & scen.unit_mask  # this unit and the later ones
         unassigned = jnp.sum(jnp.where(to_assign, der.Z, 0.0))

@@ -21,14 +21,15 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from wta_jax.env import AssignmentEnv, EnvData
+from wta_jax.env import EnvData
 from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import cost
+from wta_jax.networks import NEG_INF
 from wta_jax.params import Params
 from wta_jax.train import TrainConfig
 
-FORMAT = "wta-jax-policy-v2"  # v2: the observation and network gained the later-units set
-OLD_FORMATS = ("wta-jax-policy-v1",)
+FORMAT = "wta-jax-policy-v3"  # v2: the later-units set; v3: the targets' short-of-coverage flag
+OLD_FORMATS = ("wta-jax-policy-v1", "wta-jax-policy-v2")
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
 
 
@@ -62,17 +63,51 @@ def load_policy(path: str) -> Policy:
                            f"another observation; retrain it with this version ({FORMAT})")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    cfg = TrainConfig(**json.loads(blob["train_config"]))  # v2 files always carry train_lam
+    cfg = TrainConfig(**json.loads(blob["train_config"]))  # v3 files carry every field
     return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
 
 
-def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
-                   greedy: bool, temperature: float = 1.0) -> tuple[chex.Array, chex.Array]:
-    """Episodes on scenarios ``index [B]`` with the policy: ``target, path [B, N]``.
+SAMPLING = ("target", "joint")
+SAMPLE_TEMPERATURE = 10.0  # of the target branch; chosen on a validation set (experiments/evaluate_policy.py)
 
-    Sampled episodes draw from ``softmax(logits / temperature)`` (masked actions stay impossible).
+
+def sample_action(key: chex.PRNGKey, logits: chex.Array, num_paths: int, temperature: float,
+                  sampling: str = "target") -> chex.Array:
+    """Draw actions from masked policy logits ``[B, 1 + K L]``; masked actions stay impossible.
+
+    * ``"target"``: the paper's two-branch action with the target branch sampled and the path branch greedy:
+      reserve or a target is drawn from the policy's marginal over them (``logsumexp`` over each target's
+      paths) at ``temperature``, then that target's most likely path is taken. Diversity goes into the
+      combinatorial choice (who goes where), not into near-equivalent paths.
+    * ``"joint"``: the flattened action drawn from ``softmax(logits / temperature)``.
+
+    Example:
+        >>> logits = jnp.array([[0.0, 2.0, 1.0, -1e9, -1e9]])  # reserve, target 0 by paths 0 and 1, target 1 masked
+        >>> int(sample_action(jax.random.PRNGKey(0), logits, num_paths=2, temperature=1e-3)[0])
+        1
     """
-    env = AssignmentEnv(p, data)
+    # Masked logits are NEG_INF (finite): keep them impossible at any temperature.
+    scaled = lambda x: jnp.where(x > NEG_INF / 2, x / temperature, -jnp.inf)  # noqa: E731
+    if sampling == "joint":
+        return jax.random.categorical(key, scaled(logits))
+    if sampling != "target":
+        raise ValueError(f"unknown sampling {sampling!r}; choose one of {', '.join(SAMPLING)}")
+    b = logits.shape[0]
+    opt = logits[:, 1:].reshape(b, -1, num_paths)  # [B, K, L]
+    branch = jnp.concatenate([logits[:, :1], jax.nn.logsumexp(opt, -1)], -1)  # [B, 1 + K]: reserve, targets
+    choice = jax.random.categorical(key, scaled(branch))
+    best_path = jnp.take_along_axis(jnp.argmax(opt, -1), jnp.maximum(choice - 1, 0)[:, None], 1)[:, 0]
+    return jnp.where(choice == 0, 0, 1 + (choice - 1) * num_paths + best_path)
+
+
+def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
+                   greedy: bool, temperature: float = 1.0, sampling: str = "target") -> tuple[chex.Array, chex.Array]:
+    """Episodes on scenarios ``index [B]`` with the policy in its own environment (the one it was trained in,
+    :meth:`TrainConfig.policy_env` of the model constants ``p``): ``target, path [B, N]``.
+
+    Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`.
+    """
+    env = policy.config.policy_env(p, data)
     net = policy.network
     b = index.shape[0]
     states = jax.vmap(env.reset_state)(index)
@@ -82,7 +117,7 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
         states, obs, h = carry
         k, t = xs
         h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
-        action = jnp.argmax(logits, -1) if greedy else jax.random.categorical(k, logits / temperature)
+        action = jnp.argmax(logits, -1) if greedy else sample_action(k, logits, env.L, temperature, sampling)
         states, _, _, _ = jax.vmap(env.step_state)(states, action)
         return (states, jax.vmap(env.observe)(states), h), None
 
@@ -91,17 +126,16 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
     return states.target, states.path
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 4, 7))
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 7, 8))
 def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
-                temperature: float = 1.0):
+                temperature: float, sampling: str):
     policy = Policy(policy_cfg, params)
-    p_policy = policy_cfg.policy_params(p)  # the environment the policy was trained in; plans are scored with p
-    t, q = rollout_policy(policy, p_policy, data, index, key, greedy=True)
+    t, q = rollout_policy(policy, p, data, index, key, greedy=True)  # plans are scored with p
     if samples == 0:
         return t, q
     b, n = t.shape
     rep = jnp.repeat(index, samples)
-    ts, qs = rollout_policy(policy, p_policy, data, rep, key, greedy=False, temperature=temperature)
+    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False, temperature=temperature, sampling=sampling)
     ts = jnp.concatenate([t[:, None], ts.reshape(b, samples, n)], 1)  # the greedy plan is candidate 0
     qs = jnp.concatenate([q[:, None], qs.reshape(b, samples, n)], 1)
 
@@ -128,9 +162,10 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
 
 
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
-             batch: int = PLAN_BATCH, repair: bool = False, temperature: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
+             sampling: str = "target") -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
-    the greedy plan and ``samples`` rollouts sampled at ``temperature``.
+    the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
 
     ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
     8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
@@ -141,6 +176,8 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     """
     if not temperature > 0:
         raise ValueError(f"the sampling temperature must be positive, not {temperature}")
+    if sampling not in SAMPLING:
+        raise ValueError(f"unknown sampling {sampling!r}; choose one of {', '.join(SAMPLING)}")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
     batch = max(1, batch // max(samples, 1))
@@ -148,7 +185,7 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
-        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k, float(temperature))
+        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k, float(temperature), sampling)
         if repair:
             t, q = _repair_batch(p, data, idx, t, q)
         ts.append(np.asarray(t))

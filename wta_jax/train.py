@@ -100,16 +100,15 @@ def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
 def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callable]:
     """``init(key, data) -> RunnerState`` and ``update(runner, data) -> (runner, metrics)`` (one update).
 
-    The environment runs with ``cfg.policy_params(params_model)`` (the training penalty weight); ``data``
-    holds derived quantities that do not depend on ``lam``.
+    The environment is the policy's own (:meth:`TrainConfig.policy_env`: the training penalty weight and the
+    cover penalty); ``data`` holds derived quantities that do not depend on either.
     """
-    params_model = cfg.policy_params(params_model)
     net = cfg.network()
     tx = make_optimizer(cfg)
     n_env = cfg.num_envs
 
     def env_of(data: EnvData) -> AssignmentEnv:
-        return AssignmentEnv(params_model, data)
+        return cfg.policy_env(params_model, data)
 
     def init_params(key, obs):
         one = jax.tree_util.tree_map(lambda x: x[:1], obs)

@@ -20,7 +20,7 @@ class TrainConfig:
     updates: int = _f(300, "PPO updates")
     update_epochs: int = _f(4, "PPO epochs per update")
     num_minibatches: int = _f(4, "minibatches per epoch")
-    gamma: float = _f(1.0, "discount (1: the return is -J up to a constant)")
+    gamma: float = _f(1.0, "discount (1: the return is minus the environment's final cost, up to a constant)")
     gae_lambda: float = _f(0.95, "GAE lambda")
     clip_eps: float = _f(0.2, "PPO clip")
     vf_coef: float = _f(0.5, "value-loss weight")
@@ -36,6 +36,10 @@ class TrainConfig:
     train_lam: float = _f(0.0, "violation weight lam in the policy's own environment (training reward and "
                                  "planning observations); 0: the set's lam. Every reported J uses the set's "
                                  "lam, and a feasible plan's J does not depend on it")
+    train_cover: float = _f(0.5, "cover penalty kappa of the policy's own environment: its cost is J + kappa * "
+                                 "(targets short of coverage), see wta_jax.env; every reported J is MODEL.md's. "
+                                 "100-update runs: kappa 0 / 0.5 / 1 gave greedy 97.3 / 99.2 / 99.2 % feasible "
+                                 "at 3.97 / 4.08 / 4.71 % mean gap")
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -44,6 +48,12 @@ class TrainConfig:
             raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
         if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
             raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+
+    def policy_env(self, params, data):
+        """The policy's own environment on ``data``: :meth:`policy_params` and the cover penalty."""
+        from wta_jax.env import AssignmentEnv
+
+        return AssignmentEnv(self.policy_params(params), data, cover_penalty=self.train_cover)
 
     def policy_params(self, params):
         """The model parameters of the policy's own environment: ``params`` with ``lam = train_lam`` (> 0).
