@@ -126,14 +126,16 @@ def test_masked_actions_are_never_sampled(small):
     assert mask[0][np.asarray(samples)].all() and (~mask[0]).sum() > 5
     many = jnp.repeat(logits, 4000, 0)
     L = obs.options.shape[-2]
+    draws = {}
     for sampling in SAMPLING:
         for temperature in (3.0, 1e12):  # even where every legal logit / T is ~0
-            drawn = np.asarray(sample_action(jax.random.PRNGKey(2), many, L, temperature, sampling))
+            drawn = draws[sampling, temperature] = np.asarray(
+                sample_action(jax.random.PRNGKey(2), many, L, temperature, sampling))
             assert mask[0][drawn].all(), (sampling, temperature)
             assert len(np.unique(drawn)) > 1
     # "target" sampling: each drawn target by its most likely path; reserve and every target with a legal path
     # get drawn at a high temperature.
-    drawn = np.asarray(sample_action(jax.random.PRNGKey(2), many, L, 3.0, "target"))
+    drawn = draws["target", 3.0]
     opt = np.asarray(logits[0, 1:]).reshape(-1, L)
     legal_targets = np.flatnonzero(mask[0, 1:].reshape(-1, L).any(-1))
     assert set(np.unique(np.where(drawn == 0, -1, (drawn - 1) // L))) == {-1, *legal_targets}
@@ -296,6 +298,10 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     from wta_jax.plan import SAMPLE_TEMPERATURE
 
     assert PlanConfig().temperature == SAMPLE_TEMPERATURE  # the command line's default is the library's
+    import dataclasses
+
+    choices = {f.name: f.metadata["choices"] for f in dataclasses.fields(PlanConfig)}["sampling"]
+    assert tuple(choices) == SAMPLING and PlanConfig().sampling == SAMPLING[0]  # and so are its choices
     bad = tmp_path / "bad.json"
     assert wta_main(["plan", "--set", str(set_path), "--temperature", "0", "--out", str(bad)]) == 2
     assert "--temperature must be positive" in capsys.readouterr().err
