@@ -202,7 +202,9 @@ class AssignmentEnv:
         short_old, short_new = self._short(old.F, zs), self._short(new.F, col(zs))
         dJ = (parts[0] + parts[1] + parts[2] + parts[3] + p.lam * parts[4]
               + self.cover_penalty * (short_new - col(short_old)))
-        covered = 1.0 - short_new  # one definition of coverage for the feature and the penalty
+        # Left as the shipped policy was trained: it differs from 1 - short_new only within float rounding of
+        # exact coverage, and unifying the two changes training runs (the demo's figures moved).
+        covered = (new.F >= p.z_min * zs[:, None]).astype(jnp.float32)
         optf = jnp.stack([
             dJ, *parts,
             der.c[i] * kreal / der.T0, der.m[i] * kreal / der.M0, der.de[i] * kreal / der.De0,
