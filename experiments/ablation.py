@@ -1,7 +1,8 @@
 """The paper's ablation (section 6.2): ppo, ppo-ehr, ppo-npe and gsppo at equal env steps, several seeds each.
 
 Each variant trains ``--seeds`` seeds vmapped in one program on the same training set; every seed's exported
-parameters are then planned greedily on the held-out set and scored against the exact optimum. Writes
+parameters are then planned greedily on the held-out set and scored against the exact optimum: the policy's
+own choices (no cover guard: the variants' learning is what is compared), and with the guard. Writes
 ``experiments/results/ablation.json`` and ``ablation_curves.png`` (mean final J of the sampled training
 episodes, averaged over seeds).
 
@@ -53,13 +54,13 @@ def main(argv=None):
             subprocess.run([sys.executable, "-m", "wta_jax.cli", "train", "--set", args.set, "--algo", algo,
                             "--seeds", str(args.seeds), "--updates", str(args.updates),
                             "--num-envs", str(args.num_envs), "--out", out], check=True, cwd=ROOT)
-        gaps, feas = [], []
+        gaps, feas, g_gaps, g_feas = [], [], [], []
         for s in range(args.seeds):
             pol = load_policy(os.path.join(out, f"params_seed{s}.msgpack"))
-            t, q = plan_set(pol, p, data, 0)
-            g = gap_to_exact(data, p, t, q, exact)
-            gaps.append(g["mean_gap"])
-            feas.append(g["feasible"])
+            for guard, gap_list, feas_list in ((False, gaps, feas), (True, g_gaps, g_feas)):
+                g = gap_to_exact(data, p, *plan_set(pol, p, data, 0, guard=guard), exact)
+                gap_list.append(g["mean_gap"])
+                feas_list.append(g["feasible"])
         with open(os.path.join(out, "metrics.csv")) as fh:
             rows = list(csv.DictReader(fh))
         ups = sorted({int(r["update"]) for r in rows})
@@ -67,9 +68,12 @@ def main(argv=None):
                         [int(r["env_steps"]) for r in rows if r["seed"] == "0"])
         results[algo] = {"gap_mean": float(np.mean(gaps)), "gap_std": float(np.std(gaps)), "gaps": gaps,
                          "feasible_mean": float(np.mean(feas)), "feasible": feas,
+                         "guarded_gap_mean": float(np.mean(g_gaps)), "guarded_gap_std": float(np.std(g_gaps)),
+                         "guarded_feasible_mean": float(np.mean(g_feas)),
                          "env_steps_per_seed": curves[algo][2][-1]}
         print(f"{algo:8s} greedy gap to exact {100 * np.mean(gaps):6.2f} % +- {100 * np.std(gaps):5.2f} "
-              f"(seeds {', '.join(f'{100 * g:.2f}' for g in gaps)}), feasible {np.mean(feas):.1%}")
+              f"(seeds {', '.join(f'{100 * g:.2f}' for g in gaps)}), feasible {np.mean(feas):.1%}; guarded "
+              f"{100 * np.mean(g_gaps):6.2f} % +- {100 * np.std(g_gaps):5.2f}, feasible {np.mean(g_feas):.1%}")
     fig, ax = plt.subplots(figsize=(7, 4))
     for algo, (ups, js, steps) in curves.items():
         ax.plot(steps, js, label=algo)

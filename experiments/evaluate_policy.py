@@ -4,8 +4,9 @@ First the sampling temperature of ``--samples`` is chosen on a validation set (t
 seed: 500), never on the sets reported. Then for each evaluation set (drawn with a seed the training never
 saw, on the training map and on a map the policy never trained on): solve exactly, plan greedily, with
 ``--samples`` (target sampling at the chosen temperature, and joint sampling at T = 1 for comparison), and
-with repair, and report the feasible share and the mean optimality gap ``J / J* - 1`` over scenarios where
-the plan is feasible (an infeasible plan is a failure, not a gap). Writes
+with repair -- greedy plans with the cover guard (the default) and, as ``greedy-unguarded``, without it --
+and report the feasible share and the mean optimality gap ``J / J* - 1`` over scenarios where the plan is
+feasible (an infeasible plan is a failure, not a gap). Writes
 ``experiments/results/eval_<name>.json`` and prints a table.
 
     python experiments/evaluate_policy.py --params checkpoints/default/params.msgpack
@@ -48,7 +49,7 @@ def load(set_path):
     return p, data, solve("exact", p, data)
 
 
-def decode(policy, p, data, exact, samples, seed, repair=False, temperature=1.0, sampling="target"):
+def decode(policy, p, data, exact, samples, seed, repair=False, temperature=1.0, sampling="target", guard=True):
     """Plan the set once to compile, then time a second, identical call; figures against ``exact``."""
     import jax
 
@@ -56,7 +57,7 @@ def decode(policy, p, data, exact, samples, seed, repair=False, temperature=1.0,
     from wta_jax.plan import plan_set
 
     run = lambda: plan_set(policy, p, data, samples, jax.random.PRNGKey(seed), repair=repair,  # noqa: E731
-                           temperature=temperature, sampling=sampling)
+                           temperature=temperature, sampling=sampling, guard=guard)
     run()
     t0 = time.perf_counter()
     t, q = run()
@@ -81,6 +82,7 @@ def evaluate(policy, set_path, samples, seed, temperature):
     out = {"set": os.path.basename(set_path), "scenarios": int(data.num_scenarios),
            "exact_seconds_per_scenario": exact.seconds_per_scenario, "exact_feasible": float(exact.found.mean())}
     for label, s, rep, kw in (("greedy", 0, False, {}),
+                              ("greedy-unguarded", 0, False, {"guard": False}),
                               (f"samples{samples}", samples, False, {"temperature": temperature}),
                               (f"samples{samples}-joint-T1", samples, False, {"sampling": "joint"}),
                               ("greedy+repair", 0, True, {}),

@@ -30,7 +30,7 @@ def small(zug_set):
 
 
 def greedy_mean_J(cfg, params, p, data):
-    t, q = plan_set(Policy(cfg, params), p, data, samples=0)
+    t, q = plan_set(Policy(cfg, params), p, data, samples=0, guard=False)  # the policy's own choices
     return float(np.mean(cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q)).J))
 
 

@@ -225,15 +225,20 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
 
 def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
-    :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up."""
+    :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.
+
+    Two figures: without the cover guard, and with the guard on every episode -- its worst case. The default
+    guard re-runs only the plans that end infeasible (about 1 % of a trained policy's; most of an untrained
+    one's), so its cost lies between the two."""
     if data is None:
         d = _bench_set("s1", 100, seed)
     import jax
+    import jax.numpy as jnp
 
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.plan import PLAN_BATCH, Policy, plan_set
+    from wta_jax.plan import PLAN_BATCH, Policy, greedy_batch, plan_set
     from wta_jax.run import Trainer
     from wta_jax.train import TrainConfig
 
@@ -245,15 +250,26 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     params = jax.tree_util.tree_map(lambda x: x[0], trainer.init().params)
     big = jax.tree_util.tree_map(lambda x: jnp_repeat(x, 40), data)  # 4,000 scenarios
     policy = Policy(cfg, params)
-    plan_set(policy, p, big, 0)
-    sec = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        plan_set(policy, p, big, 0)
-        sec = min(sec, time.perf_counter() - t)
-    print(f"greedy planning: {big.num_scenarios / sec:,.0f} s1 scenarios per second ({big.num_scenarios} "
+
+    def guarded_everywhere():
+        for start in range(0, big.num_scenarios, PLAN_BATCH):
+            idx = jnp.arange(start, min(start + PLAN_BATCH, big.num_scenarios))
+            jax.block_until_ready(greedy_batch(cfg, p, params, big, idx, True))
+
+    out = {}
+    for name, run in (("plan_scenarios_per_second", lambda: plan_set(policy, p, big, 0, guard=False)),
+                      ("plan_guarded_scenarios_per_second", guarded_everywhere)):
+        run()
+        sec = float("inf")
+        for _ in range(repeats):
+            t = time.perf_counter()
+            run()
+            sec = min(sec, time.perf_counter() - t)
+        out[name] = big.num_scenarios / sec
+    print(f"greedy planning: {out['plan_scenarios_per_second']:,.0f} s1 scenarios per second without the cover "
+          f"guard, {out['plan_guarded_scenarios_per_second']:,.0f} with it on every episode ({big.num_scenarios} "
           f"scenarios in batches of {PLAN_BATCH}, compile excluded, best of {repeats})")
-    return {"plan_scenarios_per_second": big.num_scenarios / sec}
+    return out
 
 
 def network_flops_per_env_step(cfg, runner, batch: int) -> float:

@@ -173,6 +173,8 @@ class PlanConfig:
                        ["target", "joint"])
     seed: int = _f(0, "sampling seed")
     repair: bool = _f(False, "pass infeasible plans through single-move repair (feasible plans untouched)")
+    guard: bool = _f(True, "greedy plans never take an action after which no feasible plan remains (the cover "
+                           "guard, wta_jax.guard; exact on s1)")
 
 
 def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
@@ -194,7 +196,7 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
-                            temperature=cfg.temperature, sampling=cfg.sampling)
+                            temperature=cfg.temperature, sampling=cfg.sampling, guard=cfg.guard)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))

@@ -15,6 +15,10 @@ change of cost). The reason: ``lam V`` is proportional to the shortfall, so a ta
 ``lam * 0.01`` -- less than sending one more unit -- and a policy that learns ``J`` keeps such plans, which
 MODEL.md counts as failures. Every figure the environment reports (``StepInfo.figures``) is MODEL.md's.
 
+:meth:`AssignmentEnv.guarded_mask` is the action mask less the actions after which no feasible plan remains
+(the cover guard, :mod:`wta_jax.guard`): a constraint for decoding, which neither the observation nor the
+dynamics use.
+
 Everything is jit- and vmap-safe: no Python control flow on traced values, no host round trips.
 
 Observation fields (``N`` units, ``K`` targets, ``L`` paths; sizes may differ between sets, the features do
@@ -51,6 +55,7 @@ from flax import struct
 
 from wta_jax.model import (FEASIBLE_TOL, Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
                            target_terms)
+from wta_jax.guard import guard_mask
 from wta_jax.params import BZ, HQ, ZH, Params
 
 UNIT_FEATURES = 12
@@ -170,31 +175,52 @@ class AssignmentEnv:
     def action_mask(self, state: State) -> chex.Array:
         return self._mask_and_groups(state)[0]
 
-    def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array]:
+    def guarded_mask(self, state: State) -> chex.Array:
+        """``[1 + K L]``: :meth:`action_mask` less the actions after which the plan can no longer be feasible
+        (the cover guard, :mod:`wta_jax.guard`); the plain mask where the guard leaves no action (the plan
+        already cannot be feasible). A decoding constraint: the observation and the dynamics do not use it."""
+        scen, der, p = state.scen, state.der, self.params
+        mask, g, opt, (old, new) = self._mask_and_groups(state)
+        i = jnp.minimum(state.step, self.N - 1)
+        zs = scen.target_fp
+        after = (jnp.arange(self.N) > state.step) & scen.unit_mask
+        res_ok, opt_ok = guard_mask(p, scen, der, g, i, after, self.data.later[state.index],
+                                    self._short(old.F, zs) > 0, self._short(new.F, zs[:, None]) > 0)
+        guarded = jnp.concatenate([res_ok[None], (opt & opt_ok).reshape(-1)])
+        return jnp.where(jnp.any(guarded) & (state.step < self.N), guarded, mask)
+
+    def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array, tuple]:
+        """``(action_mask [1 + K L], groups, options' mask [K, L], (terms before, terms with unit i added))``."""
         scen, der, p = state.scen, state.der, self.params
         i = jnp.minimum(state.step, self.N - 1)
         g = group_stats(scen, der, state.target, state.path)
         room = g.raw + der.Z[i] <= p.z_max * scen.target_fp + 1e-6  # [K]
         opt = der.allowed[i] & room[:, None] & scen.target_mask[:, None] & scen.unit_mask[i]  # [K, L]
         opt = opt & (state.step < self.N)
-        return jnp.concatenate([jnp.ones((1,), bool), opt.reshape(-1)]), g, opt
+        return jnp.concatenate([jnp.ones((1,), bool), opt.reshape(-1)]), g, opt, self._terms(state, g, i)
+
+    def _terms(self, state: State, g: Groups, i: chex.Array):
+        """Each target's terms as it is, ``[K]``, and with unit ``i`` added by each path, ``[K, L]``."""
+        scen, der, p = state.scen, state.der, self.params
+        ut = scen.unit_type[i]
+        col = lambda x: x[:, None]  # noqa: E731  [K] -> [K, 1]
+        added = g.replace(raw=col(g.raw) + der.Z[i], hqnum=col(g.hqnum) + (ut == HQ),
+                          zhnum=col(g.zhnum) + (ut == ZH), bznum=col(g.bznum) + (ut == BZ),
+                          cmax=jnp.maximum(col(g.cmax), der.c[i]), webmax=jnp.maximum(col(g.webmax), der.web[i]))
+        return target_terms(g, scen.target_fp, p), target_terms(added, col(scen.target_fp), p)
 
     def observe(self, state: State) -> Observation:
         scen, der, p = state.scen, state.der, self.params
-        mask, g, opt = self._mask_and_groups(state)
+        # Each option (j, k) changes only target j's group: its terms with unit i added by path k, [K, L].
+        # J separates over targets (MODEL.md section 4), so the change of J is the change of those terms.
+        mask, g, opt, (old, new) = self._mask_and_groups(state)
         i = jnp.minimum(state.step, self.N - 1)
         K, L = self.K, self.L
         ut = scen.unit_type[i]
         zs = scen.target_fp
         tm = scen.target_mask.astype(jnp.float32)
         kreal = jnp.maximum(tm.sum(), 1.0)
-        # Each option (j, k) changes only target j's group: its terms with unit i added by path k, [K, L].
-        # J separates over targets (MODEL.md section 4), so the change of J is the change of those terms.
         col = lambda x: x[:, None]  # noqa: E731  [K] -> [K, 1]
-        added = g.replace(raw=col(g.raw) + der.Z[i], hqnum=col(g.hqnum) + (ut == HQ),
-                          zhnum=col(g.zhnum) + (ut == ZH), bznum=col(g.bznum) + (ut == BZ),
-                          cmax=jnp.maximum(col(g.cmax), der.c[i]), webmax=jnp.maximum(col(g.webmax), der.web[i]))
-        old, new = target_terms(g, zs, p), target_terms(added, col(zs), p)
         b = p.beta
         parts = [b[0] * (new.t - col(old.t)) / der.T0, b[1] * der.m[i] / der.M0,
                  -b[2] * (-der.Z[i] + p.eta * (new.over - col(old.over))) / der.S0, b[3] * der.de[i] / der.De0,

@@ -101,11 +101,14 @@ def sample_action(key: chex.PRNGKey, logits: chex.Array, num_paths: int, tempera
 
 
 def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
-                   greedy: bool, temperature: float = 1.0, sampling: str = "target") -> tuple[chex.Array, chex.Array]:
+                   greedy: bool, temperature: float = 1.0, sampling: str = "target",
+                   guard: bool = False) -> tuple[chex.Array, chex.Array]:
     """Episodes on scenarios ``index [B]`` with the policy in its own environment (the one it was trained in,
     :meth:`TrainConfig.policy_env` of the model constants ``p``): ``target, path [B, N]``.
 
-    Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`.
+    Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`. ``guard`` drops
+    the actions after which the plan can no longer be feasible (:meth:`AssignmentEnv.guarded_mask`) from the
+    choice; the policy's inputs are unchanged.
     """
     env = policy.config.policy_env(p, data)
     net = policy.network
@@ -117,6 +120,8 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
         states, obs, h = carry
         k, t = xs
         h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
+        if guard:
+            logits = jnp.where(jax.vmap(env.guarded_mask)(states), logits, NEG_INF)
         action = jnp.argmax(logits, -1) if greedy else sample_action(k, logits, env.L, temperature, sampling)
         states, _, _, _ = jax.vmap(env.step_state)(states, action)
         return (states, jax.vmap(env.observe)(states), h), None
@@ -126,26 +131,38 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
     return states.target, states.path
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 4, 7, 8))
-def _plan_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
-                temperature: float, sampling: str):
-    policy = Policy(policy_cfg, params)
-    t, q = rollout_policy(policy, p, data, index, key, greedy=True)  # plans are scored with p
-    if samples == 0:
-        return t, q
-    b, n = t.shape
+@functools.partial(jax.jit, static_argnums=(0, 1, 5))
+def greedy_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, index, guard: bool):
+    """Greedy plans ``target, path [B, N]`` of scenarios ``index [B]`` and whether each is feasible ``[B]``;
+    ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan)."""
+    t, q = rollout_policy(Policy(policy_cfg, params), p, data, index, jax.random.PRNGKey(0), greedy=True,
+                          guard=guard)
+    return t, q, _figures(p, data, index[:, None], t[:, None], q[:, None]).feasible[:, 0]
+
+
+def _figures(p: Params, data: EnvData, index, target, path):
+    """Figures of plans ``target, path [B, P, N]`` of scenarios ``index [B, 1]`` (scored with ``p``)."""
+    def one(i, tt, qq):
+        scen = jax.tree_util.tree_map(lambda x: x[i[0]], data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[i[0]], data.der)
+        return jax.vmap(lambda a, c: cost(scen, der, p, a, c))(tt, qq)
+
+    return jax.vmap(one)(index, target, path)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 9, 10))
+def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
+                     target, path, temperature: float, sampling: str):
+    """The best (feasible first, then lowest ``J``) of the plans ``target, path [B, N]`` and ``samples``
+    rollouts drawn per scenario; the given plan wins ties."""
+    b, n = target.shape
     rep = jnp.repeat(index, samples)
-    ts, qs = rollout_policy(policy, p, data, rep, key, greedy=False, temperature=temperature, sampling=sampling)
-    ts = jnp.concatenate([t[:, None], ts.reshape(b, samples, n)], 1)  # the greedy plan is candidate 0
-    qs = jnp.concatenate([q[:, None], qs.reshape(b, samples, n)], 1)
-
-    def score(i, tt, qq):
-        scen = jax.tree_util.tree_map(lambda x: x[i], data.scen)
-        der = jax.tree_util.tree_map(lambda x: x[i], data.der)
-        f = jax.vmap(lambda a, c: cost(scen, der, p, a, c))(tt, qq)
-        return jnp.argmin(f.J + jnp.where(f.feasible, 0.0, 1e6))
-
-    best = jax.vmap(score)(index, ts, qs)
+    ts, qs = rollout_policy(Policy(policy_cfg, params), p, data, rep, key, greedy=False, temperature=temperature,
+                            sampling=sampling)
+    ts = jnp.concatenate([target[:, None], ts.reshape(b, samples, n)], 1)  # the given plan is candidate 0
+    qs = jnp.concatenate([path[:, None], qs.reshape(b, samples, n)], 1)
+    f = _figures(p, data, index[:, None], ts, qs)
+    best = jnp.argmin(f.J + jnp.where(f.feasible, 0.0, 1e6), -1)
     return ts[jnp.arange(b), best], qs[jnp.arange(b), best]
 
 
@@ -161,11 +178,33 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
     return jax.vmap(one)(index, target, path)
 
 
+def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray, target: np.ndarray,
+                    path: np.ndarray, feasible: np.ndarray) -> None:
+    """Replace, in place, the infeasible greedy plans by guarded greedy plans.
+
+    The same as guarding every episode: the guard is sound, so along a plan that ends feasible it never
+    dropped the action the policy took, and argmax over fewer actions that still hold the argmax is the same
+    action (the guard does not touch the policy's inputs). Only the few infeasible plans are re-run, in
+    batches padded to a power of two (few compiled sizes).
+    """
+    bad = np.flatnonzero(~feasible)
+    if bad.size == 0:
+        return
+    size = 1 << int(np.ceil(np.log2(bad.size)))
+    idx = np.concatenate([index[bad], np.full(size - bad.size, index[bad[0]])])
+    t, q, _ = greedy_batch(policy.config, p, policy.params, data, jnp.asarray(idx), True)
+    target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
+
+
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
              batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
-             sampling: str = "target") -> tuple[np.ndarray, np.ndarray]:
+             sampling: str = "target", guard: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
+
+    ``guard`` (default): greedy plans never take an action after which no feasible plan remains
+    (:mod:`wta_jax.guard`; exact for s1, so every s1 greedy plan is feasible). Sampled rollouts are not
+    guarded (their best already includes the guarded greedy plan).
 
     ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
     8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
@@ -185,9 +224,14 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
-        t, q = _plan_batch(policy.config, p, policy.params, data, samples, idx, k, float(temperature), sampling)
+        t, q, ok = (np.array(x) for x in greedy_batch(policy.config, p, policy.params, data, idx, False))
+        if guard:
+            _guarded_greedy(policy, p, data, np.asarray(idx), t, q, ok)
+        if samples:
+            t, q = _best_of_samples(policy.config, p, policy.params, data, samples, idx, k, jnp.asarray(t),
+                                    jnp.asarray(q), float(temperature), sampling)
         if repair:
-            t, q = _repair_batch(p, data, idx, t, q)
+            t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
         ts.append(np.asarray(t))
         qs.append(np.asarray(q))
     return np.concatenate(ts), np.concatenate(qs)

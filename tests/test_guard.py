@@ -1,0 +1,188 @@
+"""The cover guard (wta_jax.guard) against brute force over every completion, and guarded greedy planning."""
+from __future__ import annotations
+
+import itertools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reference import random_scenario_arrays, stack
+from wta_jax.env import AssignmentEnv, make_env_data
+from wta_jax.guard import disjoint_unions, endgame_units, subsets, unit_sets
+from wta_jax.model import cost_set, scenarios_from_set
+from wta_jax.params import HQ, ZH, Params
+from wta_jax.plan import Policy, greedy_batch, plan_set
+from wta_jax.train import TrainConfig
+
+S1_TYPES = np.array([0, 1, 2, 2, 2, 3, 3])  # zh, hq, 3 zj, 2 bz
+
+
+def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(1.2, 1.1, 1.0, 1.2)):
+    """Random scenarios with MODEL.md's firepower scaling (z_min sum Zs = 0.7 sum Z): coverage is tight."""
+    rng = np.random.default_rng(seed)
+    p = Params(supply=supply)
+    scens = []
+    for _ in range(count):
+        sc = random_scenario_arrays(rng, len(types), k, l)
+        sc["unit_type"] = types.copy()
+        zs = rng.uniform(2, 6, size=k)
+        sc["target_fp"] = zs * 0.7 * np.asarray(p.atk, float)[types].sum() / (p.z_min * zs.sum())
+        scens.append(sc)
+    data = make_env_data(scenarios_from_set(stack(scens)), p)
+    return p, data
+
+
+def covering_completion(p: Params, scen, der, target: np.ndarray, path: np.ndarray, i: int,
+                        own_web: bool) -> bool:
+    """Brute force: can units ``i+1..`` (each reserve or a target, by its least-web allowed path) cover every
+    target, given ``target, path`` for units ``0..i``? ``own_web=False`` leaves unit ``i``'s web out (the
+    guard's one bound)."""
+    n, k = target.shape[0], scen.target_fp.shape[0]
+    allowed = np.asarray(der.allowed)
+    Z, ut = np.asarray(der.Z), np.asarray(scen.unit_type)
+    web = np.asarray(der.web)
+    zs = np.asarray(scen.target_fp)
+    least = np.where(allowed, web, np.inf).min(-1)  # [N, K]
+    raw, hq, zh, wmax = (np.zeros(k) for _ in range(4))
+    for u in range(i + 1):
+        t = target[u]
+        if t < 0:
+            continue
+        raw[t] += Z[u]
+        hq[t] += ut[u] == HQ
+        zh[t] += ut[u] == ZH
+        if u < i or own_web:
+            wmax[t] = max(wmax[t], web[u, t, path[u]])
+    rest = list(range(i + 1, n))
+    options = [[-1] + [t for t in range(k) if allowed[u, t].any()] for u in rest]
+    combos = list(itertools.product(*options))
+    c = np.asarray(combos, np.int64).reshape(len(combos), len(rest))  # [P, R]
+    rawf, hqf, zhf, wf = (np.broadcast_to(x, (len(c), k)).copy() for x in (raw, hq, zh, wmax))  # [P, K]
+    for r, u in enumerate(rest):
+        sent = c[:, r:r + 1] == np.arange(k)
+        rawf += sent * Z[u]
+        hqf += sent * (ut[u] == HQ)
+        zhf += sent * (ut[u] == ZH)
+        wf = np.maximum(wf, np.where(sent, least[u], 0.0))
+    F = rawf * (1 + p.hq_gain * hqf + p.zh_gain * (1 - wf) * zhf)
+    ok = ((p.z_min * zs - F) / zs <= 1e-5) & (rawf <= p.z_max * zs + 1e-6)
+    return bool(np.any(np.all(ok, -1)))
+
+
+def random_states(env: AssignmentEnv, rng, count: int, steps):
+    """States reached by random legal actions, at the given steps."""
+    out = []
+    reset, mask = jax.jit(env.reset_state), jax.jit(env.action_mask)
+    step = jax.jit(lambda s, a: env.step_state(s, a)[0])
+    for _ in range(count):
+        state = reset(int(rng.integers(env.data.num_scenarios)))
+        for _ in range(int(rng.choice(steps))):
+            state = step(state, int(rng.choice(np.flatnonzero(np.asarray(mask(state))))))
+        out.append(state)
+    return out
+
+
+def check_states(env: AssignmentEnv, states, exact: bool) -> tuple[int, int]:
+    """Every masked action has no covering completion (sound); with ``exact``, the guard keeps exactly the
+    actions brute force (with the guard's bound) finds a completion for. Returns (actions checked, masked)."""
+    p, L = env.params, env.L
+    guarded_fn, mask_fn = jax.jit(env.guarded_mask), jax.jit(env.action_mask)
+    checked = masked = 0
+    for state in states:
+        i = int(state.step)
+        mask, guarded = np.asarray(mask_fn(state)), np.asarray(guarded_fn(state))
+        chex.assert_shape(guarded, (1 + env.K * L,))
+        assert not np.any(guarded & ~mask)  # the guard only removes actions
+        scen = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.der)
+        target, path = np.asarray(state.target).copy(), np.asarray(state.path).copy()
+        legal = np.flatnonzero(mask)
+        truth, bound = {}, {}
+        for a in legal:
+            target[i], path[i] = (-1, 0) if a == 0 else ((a - 1) // L, (a - 1) % L)
+            truth[a] = covering_completion(p, scen, der, target, path, i, own_web=True)
+            if exact:
+                bound[a] = covering_completion(p, scen, der, target, path, i, own_web=False)
+        for a in legal:
+            assert guarded[a] or not truth[a], f"the guard masked action {a} at step {i} that can end feasible"
+            if exact:
+                expect = bound[a] if any(bound.values()) else True  # no action passes: the plain mask
+                assert guarded[a] == expect, f"step {i}, action {a}: guard {guarded[a]}, brute force {expect}"
+        checked += len(legal)
+        masked += int(np.sum(mask & ~guarded))
+    return checked, masked
+
+
+def test_guard_tables():
+    assert endgame_units(7, 4) == 6  # s1: the whole episode is exact
+    assert [endgame_units(10, 6), endgame_units(20, 10), endgame_units(50, 20)] == [5, 4, 3]
+    chex.assert_shape(subsets(4), (15, 4))
+    chex.assert_shape(subsets(12), (13, 12))  # single targets and the whole set
+    assert unit_sets(3)[5].tolist() == [1, 0, 1]  # set 5 = units 0 and 2
+
+
+def test_disjoint_unions_is_the_subset_convolution():
+    rng = np.random.default_rng(0)
+    f, g = rng.integers(0, 3, size=(2, 5, 32)).astype(np.float32)  # 5 rows over the sets of 5 units
+    want = np.zeros_like(f)
+    for s in range(32):
+        for t in range(32):
+            if t & s == t:
+                want[:, s] += f[:, t] * g[:, s ^ t]
+    np.testing.assert_array_equal(np.asarray(disjoint_unions(jnp.asarray(f), jnp.asarray(g))), want)
+
+
+def test_guard_is_exact_on_s1_sized_episodes():
+    p, data = tight_set(11, 12, S1_TYPES, 4, 3)
+    env = AssignmentEnv(p, data)
+    checked, masked = check_states(env, random_states(env, np.random.default_rng(0), 24, range(7)), exact=True)
+    assert masked > 0.05 * checked  # the guard does bind on these scenarios (the test is not vacuous)
+
+
+def test_guard_is_sound_before_the_endgame():
+    types = np.array([0, 1, 1, 2, 2, 2, 2, 3, 3, 3])  # s2's units
+    p, data = tight_set(12, 6, types, 6, 2)
+    env = AssignmentEnv(p, data)
+    assert endgame_units(env.N, env.K) == 5  # steps 0-3 are guarded by the count / force / room conditions
+    checked, masked = check_states(env, random_states(env, np.random.default_rng(1), 6, [3]), exact=False)
+    assert masked > 0 and checked > 0
+
+
+@pytest.fixture(scope="module")
+def s1_random_policy():
+    p, data = tight_set(13, 24, S1_TYPES, 4, 3)
+    cfg = TrainConfig(hidden=16)
+    env = AssignmentEnv(p, data)
+    obs = jax.jit(jax.vmap(env.reset_to))(jnp.arange(1))[1]
+    net = cfg.network()
+    params = jax.jit(net.init)(jax.random.PRNGKey(5), net.initial_carry(1), obs, jnp.ones((1,), bool))
+    return Policy(cfg, params), p, data
+
+
+def test_guarded_greedy_plans_are_feasible_where_a_plan_is(s1_random_policy):
+    policy, p, data = s1_random_policy
+    plain = plan_set(policy, p, data, guard=False)
+    guarded = plan_set(policy, p, data)  # guard=True is the default
+    f_plain = cost_set(data.scen, data.der, p, *map(jnp.asarray, plain))
+    f_guard = cost_set(data.scen, data.der, p, *map(jnp.asarray, guarded))
+    none = jnp.full((7,), -1), jnp.zeros((7,), jnp.int32)
+    possible = np.array([covering_completion(p, jax.tree_util.tree_map(lambda x: x[s], data.scen),
+                                             jax.tree_util.tree_map(lambda x: x[s], data.der),
+                                             np.asarray(none[0]), np.asarray(none[1]), -1, True)
+                         for s in range(data.num_scenarios)])
+    assert possible.sum() > 0.8 * len(possible)
+    assert np.all(np.asarray(f_guard.feasible)[possible])  # exact for s1: every plan that can be feasible is
+    assert np.asarray(f_plain.feasible)[possible].mean() < 1.0  # an untrained policy alone is not
+    ok = np.asarray(f_plain.feasible)  # where the plain plan was feasible the guard changed nothing
+    np.testing.assert_array_equal(guarded[0][ok], plain[0][ok])
+
+
+def test_lazy_guard_equals_guarding_every_episode(s1_random_policy):
+    policy, p, data = s1_random_policy
+    t, q = plan_set(policy, p, data)
+    t_all, q_all, feasible = greedy_batch(policy.config, p, policy.params, data, jnp.arange(data.num_scenarios), True)
+    np.testing.assert_array_equal(t, np.asarray(t_all))
+    np.testing.assert_array_equal(q, np.asarray(q_all))

@@ -1,0 +1,216 @@
+"""The cover guard: which actions still leave a plan in which every target can be covered.
+
+A plan is feasible only when every target ``j`` ends with ``F_j >= z_min Zs[j]`` and ``raw_j <= z_max Zs[j]``
+(MODEL.md section 4). Whether the units still to come *can* achieve that is bin covering (NP-hard), so the
+guard combines two tests, each of them *sound*: an action it masks can never end in a feasible plan. When a
+feasible completion exists some action passes (the environment falls back to its ordinary mask otherwise).
+
+Unit ``u`` *can join* target ``t`` when it is assigned after the current unit, has an allowed path to ``t``
+and ``raw_t + Z_u <= z_max Zs[t]``. ``g_t`` bounds the gain factor ``F / raw`` that ``t``'s group can still
+reach: the hq and zh it has, plus every one that can join it, the zh's links no worse than the group's
+longest so far.
+
+**Endgame: exact.** When every unit still to come lies among the episode's last ``R`` units, the guard
+decides exactly whether they can cover every target: a covering completion gives each target ``t`` its own
+subset ``S_t`` of those units that covers it, so a dynamic programme over the targets, its state the set of
+units used so far (``2^R`` states, each step a subset convolution), finds one when one exists. ``R`` is the
+largest with ``K (K + 1) 4^R <= DP_BUDGET`` (the work per step grows about so): 6 units for s1 (so the whole
+episode is exact), 5 for s2, 4 for s4, 3 for s5.
+Exact but for one bound: the current unit's own ``web`` is not counted in its new group's zh gain (the later
+units' links are counted, each by its best allowed path).
+
+**Before: conditions that every covering completion meets**, for the targets ``S`` still short after the
+action and every subset ``A`` of them:
+
+* **count** (Hall's condition with demands): a short target ``t`` needs ``n_t >= 1`` more units of its own,
+  ``n_t`` the fewest of the units that can join it whose raw firepower makes up its lack (below), so at least
+  ``sum_{t in A} n_t`` units can join one of ``A``'s targets. Units come whole: a target of ``Zs = 5.1`` with
+  no gain in reach needs two units even when a zj of ``Z = 5`` is left;
+* **force**: those units' raw firepower is at least the raw firepower ``A``'s targets lack,
+  ``sum_{t in A} max(0, z_min Zs[t] / g_t - raw_t)``;
+* **room**: each target's lack fits under ``z_max Zs[t] - raw_t``.
+
+Subsets: all of them for ``K <= ALL_SUBSETS_UP_TO`` targets, else the single targets and the whole set.
+
+Both tests run for each outcome a step can have -- reserve, and for each target "the unit joins it and it is
+then covered" or "... still short" (the path's ``web`` decides with a zh) -- and :func:`guard_mask` maps them
+onto the actions.
+"""
+from __future__ import annotations
+
+import functools
+import itertools
+
+import chex
+import jax.numpy as jnp
+import numpy as np
+
+from wta_jax.model import Derived, Groups, Scenario
+from wta_jax.params import HQ, ZH, Params
+
+LATER_WEB = 9  # the least-web feature of wta_jax.env.later_table
+ALL_SUBSETS_UP_TO = 8  # targets; 255 subsets
+DP_BUDGET = 20 * 4 ** 6  # work of the endgame's dynamic programme per step (s1: 6 units)
+
+
+@functools.lru_cache(maxsize=None)
+def subsets(k: int) -> np.ndarray:
+    """``[P, k]`` 0/1 rows: the subsets of targets the count and force conditions check."""
+    if k <= ALL_SUBSETS_UP_TO:
+        rows = [r for r in itertools.product((0.0, 1.0), repeat=k) if any(r)]
+    else:
+        rows = [tuple(float(t == j) for t in range(k)) for j in range(k)] + [(1.0,) * k]
+    return np.asarray(rows, np.float32).reshape(-1, k)
+
+
+def endgame_units(n: int, k: int) -> int:
+    """``R``: how many last units of an episode the endgame decides exactly (``k (k + 1) 4^R <= DP_BUDGET``)."""
+    r = 0
+    while r < n and k * (k + 1) * 4 ** (r + 1) <= DP_BUDGET:
+        r += 1
+    return r
+
+
+@functools.lru_cache(maxsize=None)
+def unit_sets(r: int) -> np.ndarray:
+    """``[2^r, r]`` 0/1: which of ``r`` units belong to each set (set ``s`` holds unit ``u`` when bit ``u`` of ``s``
+    is set)."""
+    return ((np.arange(2 ** r)[:, None] >> np.arange(r)) & 1).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=None)
+def _transforms(r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static tables over the ``2^r`` sets: ``zeta [2^r, 2^r]`` (``x @ zeta`` sums ``x`` over the parts of each
+    set), its inverse ``moebius``, and ``rank [r + 1, 2^r]`` (one-hot set size)."""
+    members = unit_sets(r)
+    ids = np.arange(2 ** r)
+    zeta = ((ids[:, None] & ids[None, :]) == ids[:, None]).astype(np.float32)  # [T, S]: T part of S
+    size = members.sum(-1).astype(np.int64)
+    moebius = zeta * (-1.0) ** (size[None, :] - size[:, None])
+    rank = (size == np.arange(r + 1)[:, None]).astype(np.float32)
+    return zeta, moebius.astype(np.float32), rank
+
+
+def disjoint_unions(f: chex.Array, g: chex.Array) -> chex.Array:
+    """``h[S] = sum over splits of S into disjoint T and S - T of f[T] g[S - T]`` (subset convolution), over the
+    last axis ``[..., 2^R]``; ``f`` and ``g`` broadcast. By ranked subset sums: a few small matrix products
+    (XLA's CPU gathers, and many small operations, were most of the guard's time).
+
+    Example:
+        >>> # sets of two units {}, {0}, {1}, {0, 1}: f = "used so far", g = "the next target is covered by"
+        >>> disjoint_unions(jnp.array([1.0, 1.0, 0.0, 0.0]), jnp.array([0.0, 0.0, 1.0, 1.0])).tolist()
+        [0.0, 0.0, 1.0, 2.0]
+    """
+    r = int(np.log2(f.shape[-1]))
+    zeta, moebius, rank = (jnp.asarray(x) for x in _transforms(r))
+    fz = (f[..., None, :] * rank) @ zeta  # [..., R + 1, 2^R] ranked subset sums
+    gz = (g[..., None, :] * rank) @ zeta
+    hz = jnp.stack([sum(fz[..., i, :] * gz[..., k - i, :] for i in range(k + 1)) for k in range(r + 1)], -2)
+    return jnp.sum((hz @ moebius) * rank, -2)
+
+
+def _gain_bound(p: Params, hq, zh, webmax, join, unit_type):
+    """``g_t`` of every outcome, ``[O, K]``, from the groups ``hq, zh, webmax [O, K]`` and ``join [O, N, K]``."""
+    joinf = join.astype(jnp.float32)
+    hq_more = jnp.einsum("onk,n->ok", joinf, (unit_type == HQ).astype(jnp.float32))
+    zh_more = jnp.einsum("onk,n->ok", joinf, (unit_type == ZH).astype(jnp.float32))
+    return 1.0 + p.hq_gain * (hq + hq_more) + p.zh_gain * (1.0 - webmax) * (zh + zh_more)
+
+
+def conditions_hold(p: Params, zs, raw, hq, zh, webmax, short, join, Z, unit_type) -> chex.Array:
+    """The count, force and room conditions per outcome: ``[O]`` bool.
+
+    Args (``O`` outcomes, ``K`` targets, ``N`` units):
+        zs: ``[K]`` target firepower.
+        raw, hq, zh, webmax: ``[O, K]`` each target's group after the outcome (raw firepower, hq and zh counts,
+            the largest ``web`` so far).
+        short: ``[O, K]`` bool, real targets short of coverage after the outcome.
+        join: ``[N, K]`` bool, units still to come with an allowed path to the target (room is checked here).
+        Z, unit_type: ``[N]`` the units' firepower and type.
+    """
+    join = join[None] & (raw[:, None, :] + Z[None, :, None] <= p.z_max * zs + 1e-6)  # [O, N, K]
+    gain = _gain_bound(p, hq, zh, webmax, join, unit_type)
+    lack = jnp.where(short, jnp.maximum(0.0, p.z_min * zs / gain - raw), 0.0)  # [O, K] raw firepower lacking
+    room_ok = jnp.all(lack <= p.z_max * zs - raw + 1e-6 * zs, -1)  # [O]
+    # The fewest units that can make up each short target's lack: its largest possible helpers first.
+    largest = -jnp.sort(-jnp.where(join, Z[None, :, None], 0.0), axis=1)  # [O, N, K]
+    fewest = jnp.sum(jnp.cumsum(largest, 1) < (lack - 1e-6 * zs)[:, None, :], 1) + 1.0
+    units = jnp.where(short, jnp.where(lack > 0, fewest, 1.0), 0.0)  # [O, K] more units each target needs
+
+    sub = jnp.asarray(subsets(zs.shape[-1]))  # [P, K]
+    active = jnp.einsum("pk,ok->op", sub, 1.0 - short.astype(jnp.float32)) == 0  # [O, P] subsets of S
+    helpers = (jnp.einsum("pk,onk->opn", sub, join.astype(jnp.float32)) > 0).astype(jnp.float32)  # [O, P, N]
+    count_ok = helpers.sum(-1) >= jnp.einsum("pk,ok->op", sub, units)
+    force_ok = jnp.einsum("pk,ok->op", sub, lack) <= jnp.einsum("opn,n->op", helpers, Z) + 1e-6 * jnp.sum(zs)
+    return room_ok & jnp.all(~active | (count_ok & force_ok), -1)
+
+
+def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z, unit_type) -> chex.Array:
+    """Whether the units ``join`` can cover every real target: ``[1 + K]`` bool, for the outcomes reserve
+    and "the current unit joins target ``j``" (see the module docstring).
+
+    ``raw, hq, zh, webmax [K]``: the groups before the step; ``unit = (Z_i, is_hq, is_zh)`` the current unit;
+    ``join [R, K]``: the window's units that can still be sent (allowed path, assigned after the current
+    unit), ``web [R, K]`` the least ``web`` of their allowed paths; ``Z, unit_type [R]``; ``tm [K]`` real
+    targets.
+    """
+    r, k = join.shape
+    members = jnp.asarray(unit_sets(r))
+    raw_s, hq_s, zh_s = (members @ jnp.stack([Z, (unit_type == HQ).astype(jnp.float32),
+                                              (unit_type == ZH).astype(jnp.float32)], -1)).T  # each [2^R]
+    fits = members @ (1.0 - join.astype(jnp.float32)) == 0  # [2^R, K] every unit of the set can join t
+    web_set = jnp.maximum(webmax, jnp.max(members[:, :, None] * web, 1))  # [2^R, K] each unit by its best link
+
+    def covers(r0, h0, z0):  # [2^R, K]: the set, added to t's group (r0, h0, z0), covers t within z_max
+        rf = r0 + raw_s[:, None]
+        gain = 1.0 + p.hq_gain * (h0 + hq_s[:, None]) + p.zh_gain * (1.0 - web_set) * (z0 + zh_s[:, None])
+        ok = ((p.z_min * zs - rf * gain) / zs <= 1e-5) & (rf <= p.z_max * zs + 1e-6)
+        return fits & jnp.where(tm, ok, jnp.arange(2 ** r)[:, None] == 0)  # a padded target takes no units
+
+    without = covers(raw, hq, zh)
+    joined = covers(raw + unit[0], hq + unit[1], zh + unit[2])
+    reach = jnp.zeros((1 + k, 2 ** r)).at[:, 0].set(1.0)  # [outcome, units used so far]
+    for t in range(k):  # K is static and small; reach [outcome, units used so far]
+        moved = disjoint_unions(reach, without[:, t].astype(jnp.float32))  # t's group without the current unit
+        moved = moved.at[1 + t].set(disjoint_unions(reach[1 + t], joined[:, t].astype(jnp.float32)))  # with it
+        reach = (moved > 0.5).astype(jnp.float32)
+    return jnp.any(reach > 0, -1)
+
+
+def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array, after: chex.Array,
+               later: chex.Array, short_now: chex.Array, short_new: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """The guard for unit ``i``'s actions: ``(reserve_ok [], options_ok [K, L])``.
+
+    Args:
+        g: the groups before the step; ``after [N]`` the units assigned after ``i``; ``later [N, K, F]`` the
+        scenario's :func:`wta_jax.env.later_table` (which pairs are allowed, their least ``web``);
+        ``short_now [K]`` the short targets before the step; ``short_new [K, L]`` whether target ``j`` is
+        still short once ``i`` joins it by path ``k``.
+    """
+    can_join, least_web = later[..., 0] > 0, later[..., LATER_WEB]
+    N, K = can_join.shape
+    ut = scen.unit_type[i]
+    eye = jnp.eye(K, dtype=bool)
+    tm = scen.target_mask
+    join = can_join & after[:, None]
+    # Outcomes [1 + 2K]: reserve; joins j and j is covered; joins j and j is still short.
+    def one(x, add):  # [1 + 2K, K]
+        return jnp.concatenate([x[None], jnp.where(eye, x + add, x), jnp.where(eye, x + add, x)])
+
+    raw = one(g.raw, der.Z[i])
+    hq = one(g.hqnum, (ut == HQ).astype(jnp.float32))
+    zh = one(g.zhnum, (ut == ZH).astype(jnp.float32))
+    webmax = jnp.broadcast_to(g.webmax, raw.shape)  # the group's max web can only grow: a bound on the gain
+    short = jnp.concatenate([short_now[None], short_now & ~eye, short_now | eye]) & tm
+    r = endgame_units(N, K)
+    ok = jnp.ones((1 + 2 * K,), bool)
+    if r < N - 1:  # some steps come before the endgame
+        ok = conditions_hold(p, scen.target_fp, raw, hq, zh, webmax, short, join, der.Z, scen.unit_type)
+    if r > 0:
+        w = slice(N - r, N)  # the window: the episode's last r units
+        unit = (der.Z[i], (ut == HQ).astype(jnp.float32), (ut == ZH).astype(jnp.float32))
+        exact = completion_exists(p, scen.target_fp, tm, g.raw, g.hqnum, g.zhnum, g.webmax, unit, join[w],
+                                  least_web[w], der.Z[w], scen.unit_type[w])  # [1 + K]
+        exact = jnp.concatenate([exact, exact[1:]])  # the same whether j is then covered or not
+        ok = ok & (exact | (i + 1 < N - r))  # exact only when every unit still to come is in the window
+    return ok[0], jnp.where(short_new, ok[1 + K:, None], ok[1:1 + K, None])
