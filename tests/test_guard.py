@@ -11,6 +11,7 @@ import pytest
 
 from reference import random_scenario_arrays, stack
 from wta_jax.env import AssignmentEnv, make_env_data
+from wta_jax import guard
 from wta_jax.guard import disjoint_unions, endgame_units, subsets, unit_sets
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import HQ, ZH, Params
@@ -20,8 +21,10 @@ from wta_jax.train import TrainConfig
 S1_TYPES = np.array([0, 1, 2, 2, 2, 3, 3])  # zh, hq, 3 zj, 2 bz
 
 
-def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(1.2, 1.1, 1.0, 1.2)):
-    """Random scenarios with MODEL.md's firepower scaling (z_min sum Zs = 0.7 sum Z): coverage is tight."""
+def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(1.2, 1.1, 1.0, 1.2),
+              share: float = 0.7):
+    """Random scenarios with MODEL.md's firepower scaling (z_min sum Zs = ``share`` sum Z, 0.7 in MODEL.md):
+    coverage is tight."""
     rng = np.random.default_rng(seed)
     p = Params(supply=supply)
     scens = []
@@ -29,7 +32,7 @@ def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(
         sc = random_scenario_arrays(rng, len(types), k, l)
         sc["unit_type"] = types.copy()
         zs = rng.uniform(2, 6, size=k)
-        sc["target_fp"] = zs * 0.7 * np.asarray(p.atk, float)[types].sum() / (p.z_min * zs.sum())
+        sc["target_fp"] = zs * share * np.asarray(p.atk, float)[types].sum() / (p.z_min * zs.sum())
         scens.append(sc)
     data = make_env_data(scenarios_from_set(stack(scens)), p)
     return p, data
@@ -118,7 +121,7 @@ def check_states(env: AssignmentEnv, states, exact: bool) -> tuple[int, int]:
 
 def test_guard_tables():
     assert endgame_units(7, 4) == 6  # s1: the whole episode is exact
-    assert [endgame_units(10, 6), endgame_units(20, 10), endgame_units(50, 20)] == [5, 4, 3]
+    assert [endgame_units(10, 6), endgame_units(20, 10), endgame_units(50, 20)] == [7, 6, 5]  # s2, s4, s5
     chex.assert_shape(subsets(4), (15, 4))
     chex.assert_shape(subsets(12), (13, 12))  # single targets and the whole set
     assert unit_sets(3)[5].tolist() == [1, 0, 1]  # set 5 = units 0 and 2
@@ -142,11 +145,14 @@ def test_guard_is_exact_on_s1_sized_episodes():
     assert masked > 0.05 * checked  # the guard does bind on these scenarios (the test is not vacuous)
 
 
-def test_guard_is_sound_before_the_endgame():
+def test_guard_is_sound_before_the_endgame(monkeypatch):
+    # A smaller exact window than the default, so that an s2-sized episode (10 units, 6 targets) has steps 0-3
+    # guarded by the count / force / room conditions alone, where brute force is still affordable.
+    monkeypatch.setattr(guard, "DP_BUDGET", 20 * 4 ** 6)
     types = np.array([0, 1, 1, 2, 2, 2, 2, 3, 3, 3])  # s2's units
     p, data = tight_set(12, 6, types, 6, 2)
     env = AssignmentEnv(p, data)
-    assert endgame_units(env.N, env.K) == 5  # steps 0-3 are guarded by the count / force / room conditions
+    assert endgame_units(env.N, env.K) == 5
     checked, masked = check_states(env, random_states(env, np.random.default_rng(1), 6, [3]), exact=False)
     assert masked > 0 and checked > 0
 

@@ -14,8 +14,8 @@ longest so far.
 decides exactly whether they can cover every target: a covering completion gives each target ``t`` its own
 subset ``S_t`` of those units that covers it, so a dynamic programme over the targets, its state the set of
 units used so far (``2^R`` states, each step a subset convolution), finds one when one exists. ``R`` is the
-largest with ``K (K + 1) 4^R <= DP_BUDGET`` (the work per step grows about so): 6 units for s1 (so the whole
-episode is exact), 5 for s2, 4 for s4, 3 for s5.
+largest with ``K (K + 1) 4^R <= DP_BUDGET`` (the work per step grows about so), at most ``N - 1``: 6 units
+for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5.
 Exact but for one bound: the current unit's own ``web`` is not counted in its new group's zh gain (the later
 units' links are counted, each by its best allowed path).
 
@@ -50,7 +50,7 @@ from wta_jax.params import HQ, ZH, Params
 
 LATER_WEB = 9  # the least-web feature of wta_jax.env.later_table
 ALL_SUBSETS_UP_TO = 8  # targets; 255 subsets
-DP_BUDGET = 20 * 4 ** 6  # work of the endgame's dynamic programme per step (s1: 6 units)
+DP_BUDGET = 42 * 4 ** 7  # work of the endgame's dynamic programme per step (s2: 7 units)
 
 
 @functools.lru_cache(maxsize=None)
@@ -66,7 +66,7 @@ def subsets(k: int) -> np.ndarray:
 def endgame_units(n: int, k: int) -> int:
     """``R``: how many last units of an episode the endgame decides exactly (``k (k + 1) 4^R <= DP_BUDGET``)."""
     r = 0
-    while r < n and k * (k + 1) * 4 ** (r + 1) <= DP_BUDGET:
+    while r < n - 1 and k * (k + 1) * 4 ** (r + 1) <= DP_BUDGET:  # the current unit is never in it
         r += 1
     return r
 
