@@ -180,8 +180,9 @@ class AssignmentEnv:
         (the cover guard, :mod:`wta_jax.guard`); the plain mask where the guard leaves no action (the plan
         already cannot be feasible). A decoding constraint: the observation and the dynamics do not use it."""
         scen, der, p = state.scen, state.der, self.params
-        mask, g, opt, (old, new) = self._mask_and_groups(state)
+        mask, g, opt = self._mask_and_groups(state)
         i = jnp.minimum(state.step, self.N - 1)
+        old, new = self._terms(state, g, i)
         zs = scen.target_fp
         after = (jnp.arange(self.N) > state.step) & scen.unit_mask
         res_ok, opt_ok = guard_mask(p, scen, der, g, i, after, self.data.later[state.index],
@@ -189,15 +190,15 @@ class AssignmentEnv:
         guarded = jnp.concatenate([res_ok[None], (opt & opt_ok).reshape(-1)])
         return jnp.where(jnp.any(guarded) & (state.step < self.N), guarded, mask)
 
-    def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array, tuple]:
-        """``(action_mask [1 + K L], groups, options' mask [K, L], (terms before, terms with unit i added))``."""
+    def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array]:
+        """``(action_mask [1 + K L], groups, options' mask [K, L])``."""
         scen, der, p = state.scen, state.der, self.params
         i = jnp.minimum(state.step, self.N - 1)
         g = group_stats(scen, der, state.target, state.path)
         room = g.raw + der.Z[i] <= p.z_max * scen.target_fp + 1e-6  # [K]
         opt = der.allowed[i] & room[:, None] & scen.target_mask[:, None] & scen.unit_mask[i]  # [K, L]
         opt = opt & (state.step < self.N)
-        return jnp.concatenate([jnp.ones((1,), bool), opt.reshape(-1)]), g, opt, self._terms(state, g, i)
+        return jnp.concatenate([jnp.ones((1,), bool), opt.reshape(-1)]), g, opt
 
     def _terms(self, state: State, g: Groups, i: chex.Array):
         """Each target's terms as it is, ``[K]``, and with unit ``i`` added by each path, ``[K, L]``."""
@@ -213,8 +214,9 @@ class AssignmentEnv:
         scen, der, p = state.scen, state.der, self.params
         # Each option (j, k) changes only target j's group: its terms with unit i added by path k, [K, L].
         # J separates over targets (MODEL.md section 4), so the change of J is the change of those terms.
-        mask, g, opt, (old, new) = self._mask_and_groups(state)
+        mask, g, opt = self._mask_and_groups(state)
         i = jnp.minimum(state.step, self.N - 1)
+        old, new = self._terms(state, g, i)
         K, L = self.K, self.L
         ut = scen.unit_type[i]
         zs = scen.target_fp

@@ -23,7 +23,7 @@ from flax import serialization
 
 from wta_jax.env import EnvData
 from wta_jax.io import WtaFileError, atomic_write_bytes
-from wta_jax.model import cost
+from wta_jax.model import score_plans
 from wta_jax.networks import NEG_INF
 from wta_jax.params import Params
 from wta_jax.train import TrainConfig
@@ -137,17 +137,17 @@ def greedy_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, inde
     ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan)."""
     t, q = rollout_policy(Policy(policy_cfg, params), p, data, index, jax.random.PRNGKey(0), greedy=True,
                           guard=guard)
-    return t, q, _figures(p, data, index[:, None], t[:, None], q[:, None]).feasible[:, 0]
+    return t, q, _figures(p, data, index, t[:, None], q[:, None]).feasible[:, 0]
+
+
+def _scenario(data: EnvData, i: chex.Array):
+    """Scenario ``i`` of the set: ``(Scenario, Derived)``."""
+    return jax.tree_util.tree_map(lambda x: x[i], data.scen), jax.tree_util.tree_map(lambda x: x[i], data.der)
 
 
 def _figures(p: Params, data: EnvData, index, target, path):
-    """Figures of plans ``target, path [B, P, N]`` of scenarios ``index [B, 1]`` (scored with ``p``)."""
-    def one(i, tt, qq):
-        scen = jax.tree_util.tree_map(lambda x: x[i[0]], data.scen)
-        der = jax.tree_util.tree_map(lambda x: x[i[0]], data.der)
-        return jax.vmap(lambda a, c: cost(scen, der, p, a, c))(tt, qq)
-
-    return jax.vmap(one)(index, target, path)
+    """Figures of plans ``target, path [B, P, N]`` of scenarios ``index [B]`` (scored with ``p``): ``[B, P]``."""
+    return jax.vmap(lambda i, tt, qq: score_plans(*_scenario(data, i), p, tt, qq))(index, target, path)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 4, 9, 10))
@@ -161,7 +161,7 @@ def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, 
                             sampling=sampling)
     ts = jnp.concatenate([target[:, None], ts.reshape(b, samples, n)], 1)  # the given plan is candidate 0
     qs = jnp.concatenate([path[:, None], qs.reshape(b, samples, n)], 1)
-    f = _figures(p, data, index[:, None], ts, qs)
+    f = _figures(p, data, index, ts, qs)
     best = jnp.argmin(f.J + jnp.where(f.feasible, 0.0, 1e6), -1)
     return ts[jnp.arange(b), best], qs[jnp.arange(b), best]
 
@@ -170,12 +170,7 @@ def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, 
 def _repair_batch(p: Params, data: EnvData, index, target, path):
     from wta_jax.solvers.search import descent
 
-    def one(i, t, q):
-        scen = jax.tree_util.tree_map(lambda x: x[i], data.scen)
-        der = jax.tree_util.tree_map(lambda x: x[i], data.der)
-        return descent(scen, der, p, t, q, repair=True)
-
-    return jax.vmap(one)(index, target, path)
+    return jax.vmap(lambda i, t, q: descent(*_scenario(data, i), p, t, q, repair=True))(index, target, path)
 
 
 def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray, target: np.ndarray,
