@@ -5,8 +5,10 @@ a half-written file where a good one was.
 """
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+from typing import Any
 
 
 def _umask() -> int:
@@ -30,3 +32,14 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def read_json(path: str, what: str, error: type[Exception]) -> Any:
+    """The JSON document at ``path``; ``error(...)`` naming ``what`` and the path if it is missing or unreadable."""
+    if not os.path.exists(path):
+        raise error(f"{what} {path} does not exist")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise error(f"cannot read {what} {path}: {exc}") from exc

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from typing import Any
 
 import numpy as np
 
 from preprocessing.errors import MapError
+from preprocessing.projection import _wkt_linear_unit, lonlat_to_utm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,27 +42,6 @@ class Footprints:
 
 
 # --------------------------------------------------------------------------------------------- projection
-def lonlat_to_utm(lon: np.ndarray, lat: np.ndarray, zone: int, north: bool) -> tuple[np.ndarray, np.ndarray]:
-    """WGS 84 longitude/latitude (degrees) to UTM easting/northing (metres), Krüger series to third order.
-
-    Accurate to well under a millimetre inside a zone, far below the 1 m raster resolution.
-    """
-    a, f = 6378137.0, 1 / 298.257223563
-    k0, e0, n0 = 0.9996, 500000.0, (0.0 if north else 10000000.0)
-    n = f / (2 - f)
-    big_a = a / (1 + n) * (1 + n**2 / 4 + n**4 / 64)
-    alpha = (n / 2 - 2 * n**2 / 3 + 5 * n**3 / 16, 13 * n**2 / 48 - 3 * n**3 / 5, 61 * n**3 / 240)
-    lon0 = math.radians(-183 + 6 * zone)
-    phi, lam = np.radians(lat), np.radians(lon) - lon0
-    two_sqrt_n = 2 * math.sqrt(n) / (1 + n)
-    t = np.sinh(np.arctanh(np.sin(phi)) - two_sqrt_n * np.arctanh(two_sqrt_n * np.sin(phi)))
-    xi = np.arctan2(t, np.cos(lam))
-    eta = np.arctanh(np.sin(lam) / np.sqrt(1 + t**2))
-    e = eta + sum(al * np.cos(2 * j * xi) * np.sinh(2 * j * eta) for j, al in enumerate(alpha, 1))
-    nn = xi + sum(al * np.sin(2 * j * xi) * np.cosh(2 * j * eta) for j, al in enumerate(alpha, 1))
-    return e0 + k0 * big_a * e, n0 + k0 * big_a * nn
-
-
 def _looks_lonlat(rings: list[np.ndarray]) -> bool:
     pts = np.concatenate(rings)
     return bool(np.all(np.abs(pts[:, 0]) <= 180) and np.all(np.abs(pts[:, 1]) <= 90))
@@ -156,17 +135,6 @@ def read_shapefile(path: str) -> Footprints:
     elif polygons and _looks_lonlat([r for p in polygons for r in p]):
         lonlat = True
     return _finish(polygons, crs, name, lonlat)
-
-
-def _wkt_linear_unit(wkt: str) -> float:
-    """Metres per unit of a PROJCS (the last UNIT in the WKT is the linear one)."""
-    idx = wkt.upper().rfind("UNIT[")
-    if idx < 0:
-        return 1.0
-    try:
-        return float(wkt[idx:].split(",")[1].split("]")[0])
-    except (IndexError, ValueError):
-        return 1.0
 
 
 # --------------------------------------------------------------------------------------------- GeoJSON

@@ -287,14 +287,15 @@ def _select_distinct(graph: MapGraph, shape: tuple[int, int], trees: _Trees, i: 
 
 def scenario_paths(graph: MapGraph, free: np.ndarray, res: float, unit_px: np.ndarray, target_px: np.ndarray,
                    num_paths: int, alt_tol_m: float, max_stretch: float = 2.0,
-                   min_distinct: float = 0.1) -> list[list[PairPaths]]:
+                   min_distinct: float = 0.1, allow_unreachable: bool = False) -> list[list[PairPaths]]:
     """All pairs of one scenario: ``result[i][j]`` holds unit ``i``'s paths to target ``j``.
 
     The first ``_FIRST_BLOCK`` candidates of every pair are reconstructed together, in vectorised passes
     over groups of pairs (at most ``_GROUP_CANDIDATES`` candidates a pass); the selection runs pair by pair.
+    ``allow_unreachable``: a pair with no path gets none (its ``path_valid`` is false) instead of an error.
 
     Raises:
-        UnreachableError: naming the first pair with no path at all.
+        UnreachableError: naming the first pair with no path at all (unless ``allow_unreachable``).
     """
     n, k = len(unit_px), len(target_px)
     unit_px = np.asarray(unit_px, np.float64).reshape(n, 2)
@@ -310,18 +311,22 @@ def scenario_paths(graph: MapGraph, free: np.ndarray, res: float, unit_px: np.nd
     direct = segment_free(free, unit_px[ii.ravel()], target_px[jj.ravel()]).reshape(n, k)
     cands = [[_pair_candidates(graph, trees, i, j, bool(direct[i, j]), res, max_stretch) for j in range(k)]
              for i in range(n)]
+    found: dict[int, PairPaths] = {}
     for i in range(n):
         for j in range(k):
             if len(cands[i][j].via) == 0:
-                raise UnreachableError(f"target {j} is unreachable from unit {i}: no collision-free path joins "
-                                       f"them on this map")
+                if not allow_unreachable:
+                    raise UnreachableError(f"target {j} is unreachable from unit {i}: no collision-free path "
+                                           f"joins them on this map")
+                found[i * k + j] = PairPaths([], np.zeros(0))
     tube = 2 * int(round(alt_tol_m / res)) + 1
     max_near = int(np.floor(N_DISTINCT_SAMPLES * (1.0 - min_distinct) + 1e-9))
-    found: dict[int, PairPaths] = {}
     # The first block of every pair, reconstructed together, a group of pairs at a time (bounded memory).
     per_group = max(1, _GROUP_CANDIDATES // _FIRST_BLOCK)
     for g0 in range(0, n * k, per_group):
-        group = range(g0, min(g0 + per_group, n * k))
+        group = [p for p in range(g0, min(g0 + per_group, n * k)) if p not in found]
+        if not group:
+            continue
         heads = [cands[p // k][p % k].via[:_FIRST_BLOCK] for p in group]
         sizes = np.array([len(h) for h in heads])
         pair_i = np.repeat([p // k for p in group], sizes)

@@ -173,14 +173,16 @@ def _graph_from_edges(raster: MapRaster, nodes: np.ndarray, edges: np.ndarray) -
 
 
 # --------------------------------------------------------------------------------------------- one scenario
-def check_placement(ctx: MapContext, pos_m: np.ndarray, what: str) -> np.ndarray:
-    """Positions (metres) -> pixel positions; a :class:`PlacementError` naming the first bad one."""
+def check_placement(ctx: MapContext, pos_m: np.ndarray, what: str, names: Sequence[str] | None = None
+                    ) -> np.ndarray:
+    """Positions (metres) -> pixel positions; a :class:`PlacementError` naming the first bad one (as
+    ``names[i]`` where given, else ``"{what} {i}"``)."""
     r = ctx.raster
     px = round_half_up(r.grid.to_px(np.asarray(pos_m, np.float64).reshape(-1, 2)))
     h, w = r.image.shape
     for i, (c, row) in enumerate(px):
         x, y = np.asarray(pos_m, np.float64).reshape(-1, 2)[i]
-        where = f"{what} {i} at ({x:.1f}, {y:.1f})"
+        where = f"{names[i] if names is not None else f'{what} {i}'} at ({x:.1f}, {y:.1f})"
         if not (0 <= c < w and 0 <= row < h):
             raise PlacementError(f"{where} lies outside the map")
         if r.image[row, c] == 0:
@@ -192,15 +194,19 @@ def check_placement(ctx: MapContext, pos_m: np.ndarray, what: str) -> np.ndarray
 
 
 def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray, target_pos: np.ndarray,
-                   target_fp: np.ndarray, day: int, num_paths: int, params: Mapping[str, Any]) -> dict[str, Any]:
+                   target_fp: np.ndarray, day: int, num_paths: int, params: Mapping[str, Any],
+                   unit_names: Sequence[str] | None = None, target_names: Sequence[str] | None = None,
+                   allow_unreachable: bool = False) -> dict[str, Any]:
     """Paths and base metrics of one scenario. Positions in metres (snapped to pixel centres).
 
     Returns a dict of the section-7 arrays of one scenario (no leading ``S`` axis), with ``path_xy`` as a
-    nested list ``[N][K]`` of lists of ``[P, 2]`` metre arrays.
+    nested list ``[N][K]`` of lists of ``[P, 2]`` metre arrays. ``unit_names`` / ``target_names`` name the
+    entries in errors. ``allow_unreachable``: a pair with no path has none (``path_valid`` false) -- the unit
+    cannot go there -- but a target that no unit reaches is still an error.
 
     Raises:
         PlacementError: a unit or target off the map, in a building, or too close to one to move.
-        UnreachableError: a pair with no path, named.
+        UnreachableError: a pair with no path (a target no unit reaches, with ``allow_unreachable``), named.
     """
     unit_type = np.asarray(unit_type, np.int64)
     target_fp = np.asarray(target_fp, np.float64)
@@ -208,13 +214,19 @@ def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray,
         raise PrepError(f"unit types must be a list of 0..3, got {unit_type.tolist()}")
     if target_fp.ndim != 1 or len(target_fp) != len(np.asarray(target_pos).reshape(-1, 2)) or np.any(target_fp <= 0):
         raise PrepError("target firepowers must be positive, one per target")
-    upx = check_placement(ctx, unit_pos, "unit")
-    tpx = check_placement(ctx, target_pos, "target")
+    upx = check_placement(ctx, unit_pos, "unit", unit_names)
+    tpx = check_placement(ctx, target_pos, "target", target_names)
     if len(upx) != len(unit_type):
         raise PrepError(f"{len(upx)} unit positions for {len(unit_type)} unit types")
     res = ctx.raster.grid.res
-    pairs = scenario_paths(ctx.graph, ctx.raster.motion_free, res, upx, tpx, num_paths, float(params["alt_tol_m"]))
+    pairs = scenario_paths(ctx.graph, ctx.raster.motion_free, res, upx, tpx, num_paths, float(params["alt_tol_m"]),
+                           allow_unreachable=allow_unreachable)
     n, k = len(upx), len(tpx)
+    for j in range(k):
+        if not any(pairs[i][j].vertices for i in range(n)):
+            name = target_names[j] if target_names is not None else f"target {j}"
+            raise UnreachableError(f"{name} is unreachable from every unit: no collision-free path joins it to "
+                                   f"any of them on this map")
     flat = [pp.vertices[l] for i in range(n) for j in range(k) for pp in [pairs[i][j]] for l in range(len(pp.vertices))]
     radius = int(np.ceil(float(params["los_range_m"]) / res))
     sheds = [viewshed(ctx.raster.buildings, p, radius) for p in tpx]

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import sys
 
+from wta_jax.assign import AssignConfig
 from wta_jax.cli import COMMANDS, _f
 from wta_jax.train_config import TrainConfig
 
@@ -163,7 +164,7 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class PlanConfig:
-    params: str = _f("checkpoints/default/params.msgpack", "exported parameters")
+    params: str | None = _f(None, "exported parameters (default: the shipped policy, installed with the package)")
     set: str = _f("scenarios.npz", "scenario set (.npz)")
     out: str = _f("plans.json", "output plan file (JSON)")
     samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
@@ -275,3 +276,52 @@ def cmd_demo(cfg: DemoConfig, args: argparse.Namespace) -> int:
 
 COMMANDS["demo"] = (DemoConfig, cmd_demo, "the main job in miniature: prep, train, plan, compare with exact, render",
                     False)
+
+
+def cmd_assign(cfg: AssignConfig, args: argparse.Namespace) -> int:
+    """From a map and FORCES.json to plan.json, plan.geojson, plan.png, plan.md (and scenario.npz)."""
+    from wta_jax.assign import assign
+
+    assign(cfg, list(getattr(args, "param", []) or []))
+    return 0
+
+
+COMMANDS["assign"] = (AssignConfig, cmd_assign, "plan a user's forces on a map: plan.json, plan.geojson, "
+                                                "plan.png, plan.md", True)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportConfig:
+    set: str = _f("scenarios.npz", "scenario set (.npz)")
+    plans: str = _f("plans.json", "plan file (JSON, one plan per scenario; or a plan.json of wta assign)")
+    index: int = _f(0, "scenario index in the set")
+    out: str = _f("plan.geojson", "output GeoJSON: the plan's paths, units and targets")
+    candidates: str | None = _f(None, "also write every candidate path of the scenario to this GeoJSON file")
+
+
+def cmd_export(cfg: ExportConfig, args: argparse.Namespace) -> int:
+    from wta_jax.describe import plan_record
+    from wta_jax.geojson import candidates_geojson, plan_geojson, write_geojson
+    from wta_jax.io import load_plans, load_set, plans_to_arrays
+
+    data = load_set(cfg.set)
+    s = data["path_valid"].shape[0]
+    if not 0 <= cfg.index < s:
+        raise ValueError(f"--index {cfg.index} out of range 0..{s - 1} of {cfg.set}")
+    target, path = plans_to_arrays(load_plans(cfg.plans), data)  # validates every plan against the set
+    record = plan_record(data, cfg.index, target[cfg.index], path[cfg.index])
+    doc, lonlat = plan_geojson(data, cfg.index, record)
+    cand = candidates_geojson(data, cfg.index, record)[0] if cfg.candidates else None
+    write_geojson(cfg.out, doc)
+    if cand is not None:
+        write_geojson(cfg.candidates, cand)
+    if not lonlat:
+        print("warning: the set's map has no known CRS: coordinates are the map's metres, not longitude/latitude",
+              file=sys.stderr)
+    print(f"wrote {cfg.out}" + (f" and {cfg.candidates}" if cfg.candidates else "") +
+          f": scenario {cfg.index}, {sum(1 for u in record['units'] if u['target'] >= 0)} paths, "
+          f"J {record['figures']['J']:.4f}, {'feasible' if record['figures']['feasible'] else 'infeasible'}")
+    return 0
+
+
+COMMANDS["export"] = (ExportConfig, cmd_export, "write a plan of a set as GeoJSON (longitude/latitude)", False)

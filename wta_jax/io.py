@@ -12,6 +12,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from preprocessing.fileio import atomic_write_bytes as _atomic_write_bytes
+from preprocessing.fileio import read_json
 from wta_jax.params import Params
 
 SET_KEYS = ("unit_type", "unit_pos", "target_pos", "target_fp", "day", "path_valid", "dis", "cong", "exposed",
@@ -80,14 +81,17 @@ def set_params(data: Mapping[str, np.ndarray]) -> Params:
     return Params.from_json(str(np.asarray(data["params_json"])))
 
 
+def entity_ids(data: Mapping[str, np.ndarray], index: int) -> tuple[list[str], list[str]]:
+    """The units' and targets' names of scenario ``index``: the set's ``unit_ids`` / ``target_ids`` where it
+    has them (sets made from a forces file), else ``u0, u1, ...`` and ``T0, T1, ...``."""
+    _, n, k, _ = np.asarray(data["path_valid"]).shape
+    units = [str(x) for x in data["unit_ids"][index]] if "unit_ids" in data else [f"u{i}" for i in range(n)]
+    targets = [str(x) for x in data["target_ids"][index]] if "target_ids" in data else [f"T{j}" for j in range(k)]
+    return units, targets
+
+
 def load_plans(path: str) -> list[dict[str, list[int]]]:
-    if not os.path.exists(path):
-        raise WtaFileError(f"plan file {path} does not exist")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except (OSError, ValueError) as exc:
-        raise WtaFileError(f"cannot read plan file {path}: {exc}") from exc
+    doc = read_json(path, "plan file", WtaFileError)
     plans = doc if isinstance(doc, list) else [doc]
     for s, p in enumerate(plans):
         if not isinstance(p, dict) or "target" not in p or "path" not in p:

@@ -28,6 +28,9 @@ from wta_jax.networks import NEG_INF
 from wta_jax.params import Params
 from wta_jax.train import TrainConfig
 
+# The shipped policy travels inside the package (a byte-identical copy of checkpoints/default/params.msgpack,
+# the default training run's export; a test keeps the two equal), so `wta plan` finds it from any folder.
+DEFAULT_POLICY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "policy", "params.msgpack")
 FORMAT = "wta-jax-policy-v3"  # v2: the later-units set; v3: the targets' short-of-coverage flag
 OLD_FORMATS = ("wta-jax-policy-v1", "wta-jax-policy-v2")
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
@@ -50,7 +53,9 @@ def export_policy(path: str, config: TrainConfig, params: Any, extra: dict | Non
     atomic_write_bytes(path, serialization.msgpack_serialize(blob))
 
 
-def load_policy(path: str) -> Policy:
+def load_policy(path: str | None = None) -> Policy:
+    """Exported parameters from ``path``; ``None``: the shipped policy (:data:`DEFAULT_POLICY`)."""
+    path = DEFAULT_POLICY if path is None else path
     if not os.path.exists(path):
         raise WtaFileError(f"parameter file {path} does not exist")
     try:

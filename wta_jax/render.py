@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from wta_jax.io import atomic_write_bytes  # noqa: E402
+from wta_jax.io import atomic_write_bytes, entity_ids  # noqa: E402
 from wta_jax.params import TYPE_NAMES  # noqa: E402
 
 TYPE_MARKERS = {0: ("*", "command (zh)"), 1: ("s", "logistics (hq)"), 2: ("D", "armored (zj)"),
@@ -72,13 +72,14 @@ def render_scenario(data: Mapping[str, np.ndarray], index: int, out: str,
     if reserve:
         ax.scatter(upos[reserve, 0], upos[reserve, 1], marker="o", s=220, facecolors="none", edgecolors="tab:orange",
                    linewidths=2, zorder=6, label="reserve")
+    unit_ids, target_ids = entity_ids(data, index)
     for i in range(n):
-        ax.annotate(str(i), upos[i], textcoords="offset points", xytext=(5, 5), fontsize=7, zorder=7)
+        ax.annotate(unit_ids[i] if "unit_ids" in data else str(i), upos[i], textcoords="offset points", xytext=(5, 5), fontsize=7, zorder=7)
     sizes = 60 + 60 * fp / fp.max()
     ax.scatter(tpos[:, 0], tpos[:, 1], s=sizes, c=[cmap(j % cmap.N) for j in range(k)], marker="X",
                edgecolors="k", zorder=5, label="target (size: firepower)")
     for j in range(k):
-        ax.annotate(f"T{j} Zs={fp[j]:.1f}", tpos[j], textcoords="offset points", xytext=(6, -10), fontsize=7,
+        ax.annotate(f"{target_ids[j]} Zs={fp[j]:.1f}", tpos[j], textcoords="offset points", xytext=(6, -10), fontsize=7,
                     color="darkred", zorder=7)
     day = "day" if int(data["day"][index]) == 1 else "night"
     ax.set_title(title or f"scenario {index}: {n} units, {k} targets, {l} paths per pair, {day}")

@@ -1,0 +1,226 @@
+"""From a map and a user's forces to a plan in a folder (``wta assign``): the whole pipeline for one situation.
+
+    FORCES.json + map -> preprocessing (paths and metrics, once) -> a one-scenario set (scenario.npz)
+      -> a solver: exact, the policy (guarded greedy, best of samples, then local search in the time left),
+         or local search
+      -> plan.json (the plan, every figure of MODEL.md section 4, the groups), plan.geojson, plan.png, plan.md
+
+``auto`` takes the exact solver where it is affordable (at most :data:`AUTO_EXACT_UNITS` units: s2's 10 units
+take about 0.14 s) and the policy elsewhere. Every output is written into a staging folder first and moved into
+the output folder only once all of them exist, so an error leaves nothing behind, and a finished run replaces
+each file atomically.
+
+Example:
+    >>> result = assign(AssignConfig(forces="examples/forces_helsinki.json", out="plan"))  # doctest: +SKIP
+    >>> result["method"]                                                                   # doctest: +SKIP
+    'exact'
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+from wta_jax.train_config import _f
+
+METHODS = ("auto", "exact", "policy", "local")
+AUTO_EXACT_UNITS = 10
+OUTPUTS = ("plan.json", "plan.geojson", "plan.png", "plan.md", "scenario.npz")
+
+
+@dataclasses.dataclass(frozen=True)
+class AssignConfig:
+    forces: str = _f("FORCES.json", "the forces: units and targets with positions (see examples/ and the README)")
+    map: str | None = _f(None, "map: .shp, .geojson or a raster image; default the bundled Helsinki map")
+    out: str = _f("plan", "output folder (made if missing; its plan files are replaced)")
+    method: str = _f("auto", "auto: exact up to 10 units, else the policy", list(METHODS))
+    time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
+                                        "time after its own plans goes to local search from its best plan")
+    policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
+    samples: int = _f(64, "policy: best of the guarded greedy plan and this many sampled rollouts")
+    seed: int = _f(0, "random seed (sampling, local search)")
+    candidates: bool = _f(False, "also write plan_candidates.geojson: every candidate path with its metrics")
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+def _params(doc_params: dict, cli_params: list[str]):
+    """The model constants: defaults, then the forces file's ``params``, then ``--param NAME=VALUE``."""
+    import argparse
+
+    from preprocessing.forces import ForcesError
+    from wta_jax.config import params_from_args
+    from wta_jax.params import Params
+
+    d = Params().to_dict()
+    d.update(doc_params)
+    try:
+        base = Params.from_dict(d)
+    except (TypeError, ValueError) as exc:
+        raise ForcesError(f"the forces file's params are not valid model constants: {exc}") from exc
+    return params_from_args(argparse.Namespace(param=cli_params), base)
+
+
+def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """``(target [1, N], path [1, N], method, what it did)``."""
+    import jax
+
+    from wta_jax.solvers import solve
+
+    method = cfg.method
+    if method == "auto":
+        method = "exact" if n_units <= AUTO_EXACT_UNITS else "policy"
+    if method == "exact":
+        if cfg.time_limit is not None:
+            _say("note: --time-limit does not bound the exact solver (it always runs to the optimum)")
+        res = solve("exact", params, env_data)
+        if res.found[0]:
+            return res.target, res.path, "exact", f"the optimum, {res.seconds_per_scenario:.2f} s"
+        _say("warning: no feasible plan exists for these forces (the exact solver proved it); writing local "
+             "search's least-cost plan, which is infeasible")
+        res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
+        return res.target, res.path, "local", "no feasible plan exists (exact); local search's least J"
+    if method == "local":
+        res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
+        budget = "" if cfg.time_limit is None else f" within {cfg.time_limit:g} s"
+        return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s"
+    # The policy: guarded greedy and sampled rollouts, then local search from its best plan in the time left.
+    import jax.numpy as jnp
+
+    from wta_jax.plan import load_policy, plan_set
+    from wta_jax.solvers.search import local_set
+
+    policy = load_policy(cfg.policy)
+    t0 = time.perf_counter()
+    target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed))
+    detail = f"guarded greedy and best of {cfg.samples} samples, {time.perf_counter() - t0:.2f} s"
+    if cfg.time_limit is not None:
+        rounds, key, last = 0, jax.random.PRNGKey(cfg.seed + 1), 0.0
+        while cfg.time_limit - (time.perf_counter() - t0) > last:  # room for one more round like the last
+            r0 = time.perf_counter()
+            key, k = jax.random.split(key)
+            t, q = local_set(params, env_data, jnp.arange(1), jnp.asarray(target), jnp.asarray(path), k)
+            target, path = np.asarray(t), np.asarray(q)
+            rounds, last = rounds + 1, time.perf_counter() - r0
+        detail += f"; then {rounds} round(s) of local search from its best plan within {cfg.time_limit:g} s"
+    return np.asarray(target), np.asarray(path), "policy", detail
+
+
+def _publish(staging: str, out: str, names: list[str]) -> None:
+    """Move the finished files from ``staging`` into ``out`` (one rename each; the folder if it is new)."""
+    if not os.path.exists(out):
+        os.replace(staging, out)
+        return
+    for name in names:
+        os.replace(os.path.join(staging, name), os.path.join(out, name))
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, Any]:
+    """Run ``wta assign``: see the module docstring. Returns the plan record (as in ``plan.json``).
+
+    Raises:
+        ValueError (``ForcesError``, ``MapError``, ``PlacementError``, ``UnreachableError``, ``WtaFileError``):
+            bad input, named; nothing is written then.
+    """
+    from preprocessing.forces import load_forces, place_forces, forces_set
+    from preprocessing.scenarios import load_map, write_set
+    from wta_jax.params import Params
+
+    if cfg.method not in METHODS:
+        raise ValueError(f"unknown method {cfg.method!r}; choose one of {', '.join(METHODS)}")
+    if cfg.time_limit is not None and not cfg.time_limit > 0:
+        raise ValueError(f"--time-limit must be positive, got {cfg.time_limit}")
+    if cfg.samples < 0:
+        raise ValueError(f"--samples must be >= 0, got {cfg.samples}")
+    out = os.path.abspath(cfg.out)
+    parent = os.path.dirname(out)
+    if not os.path.isdir(parent):
+        raise ValueError(f"cannot write {cfg.out}: folder {parent} does not exist")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"cannot write into {cfg.out}: it is a file, not a folder")
+    doc = load_forces(cfg.forces, Params().to_dict())
+    n_units = len(doc["unit_ids"])
+    if cfg.method == "policy" or (cfg.method == "auto" and n_units > AUTO_EXACT_UNITS):
+        from wta_jax.plan import DEFAULT_POLICY
+
+        policy_file = cfg.policy or DEFAULT_POLICY
+        if not os.path.exists(policy_file):  # before any work
+            raise ValueError(f"parameter file {policy_file} does not exist")
+    params = _params(doc["params"], cli_params or [])
+    ctx = load_map(cfg.map, params.to_dict())
+    src = os.path.basename(cfg.forces)
+    forces = place_forces(doc, ctx, src)
+    t0 = time.perf_counter()
+    arrays = forces_set(ctx, forces, params.to_dict(), cfg.forces)
+    prep_s = time.perf_counter() - t0
+    valid = arrays["path_valid"][0]
+    for i, name in enumerate(forces.unit_ids):
+        if not valid[i].any():
+            _say(f"warning: {src}: units[{i}] {name!r} reaches no target on this map; it stays in reserve")
+    n, k, l = valid.shape
+    _say(f"prepared {n} units, {k} targets, up to {l} paths per pair on {ctx.raster.name} in {prep_s:.2f} s")
+
+    staging = tempfile.mkdtemp(prefix=".wta-assign-", dir=parent)
+    from preprocessing.fileio import _umask
+
+    os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; the folder gets the permissions mkdir would give
+    try:
+        set_path = os.path.join(staging, "scenario.npz")
+        write_set(set_path, arrays)
+        record = _plan_into(cfg, staging, set_path, n, prep_s)
+        names = list(OUTPUTS) + (["plan_candidates.geojson"] if cfg.candidates else [])
+        _publish(staging, out, names)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    f = record["figures"]
+    print(f"{record['method']} ({record['method_detail']}): J {f['J']:.4f}, "
+          f"{'feasible' if f['feasible'] else 'INFEASIBLE'}; {len(record['reserve'])} of {n} units in reserve; "
+          f"wrote {cfg.out}/: {', '.join(names)}")
+    return record
+
+
+def _plan_into(cfg: AssignConfig, folder: str, set_path: str, n_units: int, prep_s: float) -> dict[str, Any]:
+    """Solve the one-scenario set at ``set_path`` and write every output into ``folder``."""
+    import json
+
+    from wta_jax.describe import plan_markdown, plan_record
+    from wta_jax.env import make_env_data
+    from wta_jax.geojson import candidates_geojson, plan_geojson, write_geojson
+    from wta_jax.io import atomic_write_text, load_set, set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.render import render_scenario
+
+    data = load_set(set_path)
+    p = set_params(data)
+    env_data = make_env_data(scenarios_from_set(data), p)
+    t0 = time.perf_counter()
+    target, path, method, detail = _solve(cfg, p, env_data, n_units)
+    solve_s = time.perf_counter() - t0
+    record = plan_record(data, 0, target[0], path[0], extra={
+        "method": method, "method_requested": cfg.method, "method_detail": detail,
+        "seconds": {"preprocessing": prep_s, "solve": solve_s}, "forces": os.path.abspath(cfg.forces),
+        "map": str(np.asarray(data["map_source"])), "scenario": "scenario.npz"})
+    atomic_write_text(os.path.join(folder, "plan.json"), json.dumps(record, indent=1) + "\n")
+    atomic_write_text(os.path.join(folder, "plan.md"),
+                      plan_markdown(record, title=f"Plan for {os.path.basename(cfg.forces)} on "
+                                                  f"{np.asarray(data['map_name'])}"))
+    doc, lonlat = plan_geojson(data, 0, record)
+    write_geojson(os.path.join(folder, "plan.geojson"), doc)
+    if not lonlat:
+        _say("warning: the map's CRS is not known, so plan.geojson holds the map's metres, not longitude/latitude")
+    if cfg.candidates:
+        write_geojson(os.path.join(folder, "plan_candidates.geojson"), candidates_geojson(data, 0, record)[0])
+    f = record["figures"]
+    render_scenario(data, 0, os.path.join(folder, "plan.png"), plan=record,
+                    title=f"{method}: J = {f['J']:.4f}, {'feasible' if f['feasible'] else 'INFEASIBLE'}")
+    return record
