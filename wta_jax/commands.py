@@ -105,10 +105,12 @@ COMMANDS["solve"] = (SolveConfig, cmd_solve, "plan with exact, ga, greedy, local
 
 @dataclasses.dataclass(frozen=True)
 class TrainCommand:
-    family: str = _f("s1", "scenario family of the training set", ["s1", "s2", "s3", "s4", "s5"])
-    set: str | None = _f(None, "training set (.npz); default: prepare one on --map")
+    family: str = _f("s1", "scenario family of the prepared training set; several, comma-separated (s1,s2,s3), "
+                           "train on all sizes at once (padded to the largest, every update draws from all)")
+    set: tuple[str, ...] = _f((), "training set(s) (.npz); several are padded to a common size and trained on "
+                                  "together; default: prepare one per --family on --map")
     map: str | None = _f(None, "map for the prepared training set (default: the bundled map)")
-    count: int = _f(1000, "scenarios in the prepared training set")
+    count: int = _f(1000, "scenarios in each prepared training set")
     set_seed: int = _f(0, "seed of the prepared training set")
     seeds: int = _f(1, "independent training seeds, vmapped in one program")
     seed: int = _f(0, "base random seed")
@@ -120,27 +122,53 @@ class TrainCommand:
     extra_configs = (TrainConfig,)  # every TrainConfig field is a --option of `wta train` too
 
 
+def training_data(sets: list[dict]) -> dict:
+    """One training set from several: a single set as it is; several padded to the largest ``N``, ``K``, ``L``
+    (:func:`wta_jax.model.pad_scenarios`, masks for the padding). They must share the model constants."""
+    from wta_jax.io import WtaFileError, set_params
+    from wta_jax.model import pad_scenarios
+
+    if len(sets) == 1:
+        return sets[0]
+    first = set_params(sets[0])
+    for i, d in enumerate(sets[1:], 1):
+        if set_params(d) != first:
+            raise WtaFileError(f"training set {i} was made with other model constants than set 0 (params_json); "
+                               f"sets trained on together must share them")
+    out = pad_scenarios(sets)
+    out["params_json"] = sets[0]["params_json"]
+    return out
+
+
 def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     import os
 
     from wta_jax.config import config_from_args
 
     train_cfg = config_from_args(TrainConfig, args)
-    set_path = cfg.set
+    set_paths = list(cfg.set)
     record = {}
-    if set_path is None:
-        # Prepare the training set before JAX starts its threads (the workers are forked).
-        from preprocessing.scenarios import generate_set, load_map, write_set
+    if not set_paths:
+        # Prepare the training sets before JAX starts its threads (the workers are forked).
+        from preprocessing.scenarios import FAMILIES, generate_set, load_map, write_set
         from wta_jax.params import Params
 
+        families = [f.strip() for f in cfg.family.split(",") if f.strip()]
+        unknown = [f for f in families if f not in FAMILIES]
+        if not families or unknown:
+            raise ValueError(f"--family: unknown {unknown or cfg.family!r}; choose from {', '.join(FAMILIES)}, "
+                             f"comma-separated")
         os.makedirs(cfg.out, exist_ok=True)
-        set_path = os.path.join(cfg.out, f"train_{cfg.family}_{cfg.count}_{cfg.set_seed}.npz")
-        if not os.path.exists(set_path):
-            params = Params().to_dict()
-            ctx = load_map(cfg.map, params)
-            write_set(set_path, generate_set(ctx, cfg.family, cfg.count, cfg.set_seed, params,
-                                             workers=os.cpu_count() or 1))
-        record["prepared_set"] = {"map": cfg.map or "bundled", "family": cfg.family, "count": cfg.count,
+        ctx = None
+        for family in families:
+            set_path = os.path.join(cfg.out, f"train_{family}_{cfg.count}_{cfg.set_seed}.npz")
+            if not os.path.exists(set_path):
+                params = Params().to_dict()
+                ctx = ctx or load_map(cfg.map, params)
+                write_set(set_path, generate_set(ctx, family, cfg.count, cfg.set_seed, params,
+                                                 workers=os.cpu_count() or 1))
+            set_paths.append(set_path)
+        record["prepared_set"] = {"map": cfg.map or "bundled", "family": ",".join(families), "count": cfg.count,
                                   "seed": cfg.set_seed}
     import jax
 
@@ -151,9 +179,10 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     from wta_jax.model import scenarios_from_set
     from wta_jax.run import train_run
 
-    data = load_set(set_path)
+    data = training_data([load_set(path) for path in set_paths])
     params = set_params(data)
-    record["train_set"] = os.path.abspath(set_path)
+    record["train_set"] = os.path.abspath(set_paths[0]) if len(set_paths) == 1 else [os.path.abspath(path) for path
+                                                                                      in set_paths]
     env_data = make_env_data(scenarios_from_set(data), params)
     summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
                         resume=cfg.resume, record=record)
@@ -176,6 +205,14 @@ class PlanConfig:
     repair: bool = _f(False, "pass infeasible plans through single-move repair (feasible plans untouched)")
     guard: bool = _f(True, "greedy plans never take an action after which no feasible plan remains (the cover "
                            "guard, wta_jax.guard; exact on s1)")
+    starts: int = _f(1, "multi-start: the best of greedy plans in this many unit orders (the first: the set's)")
+    orders: str = _f("any", "unit orders of --starts (and of the samples with it): any permutation, or "
+                            "within types only", ["any", "type"])
+    polish: float | None = _f(None, "seconds per scenario of local search from the best plan (batched; rounds "
+                                    "while time is left, at least one)")
+    polish_steps: int = _f(0, "annealing steps per round of polishing (one round unless --polish; 0: 300 when "
+                              "--polish is given)")
+    polish_chains: int = _f(8, "annealing chains per scenario when polishing")
 
 
 def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
@@ -197,12 +234,17 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
-                            temperature=cfg.temperature, sampling=cfg.sampling, guard=cfg.guard)
+                            temperature=cfg.temperature, sampling=cfg.sampling, guard=cfg.guard, starts=cfg.starts,
+                            orders=cfg.orders, polish_steps=cfg.polish_steps or (300 if cfg.polish else 0),
+                            polish_seconds=cfg.polish, polish_chains=cfg.polish_chains)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))
     s = target.shape[0]
-    print(f"planned {s} scenarios ({'greedy' if cfg.samples == 0 else f'best of {cfg.samples} samples'}) in "
+    how = "greedy" if cfg.samples == 0 else f"best of {cfg.samples} samples"
+    how += f", {cfg.starts} unit orders" if cfg.starts > 1 else ""
+    how += ", polished" if cfg.polish or cfg.polish_steps else ""
+    print(f"planned {s} scenarios ({how}) in "
           f"{dt:.2f} s, {1000 * dt / s:.2f} ms per scenario (compile included); mean J "
           f"{float(np.mean(fig.J)):.4f}, feasible {float(np.mean(fig.feasible)):.1%}; wrote {cfg.out}")
     return 0

@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import json
 import os
+import time
 from typing import Any
 
 import chex
@@ -145,6 +146,50 @@ def greedy_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, inde
     return t, q, _figures(p, data, index, t[:, None], q[:, None]).feasible[:, 0]
 
 
+ORDERS = ("type", "any")
+_UNIT_AXIS = {"scen": ("unit_type", "unit_mask", "path_valid", "dis", "cong", "exposed", "danger"),
+              "der": ("Z", "Df", "Im", "c", "allowed", "m", "web", "Pdes", "Ele", "de")}
+
+
+def unit_orders(key: chex.PRNGKey, unit_type: chex.Array, unit_mask: chex.Array, count: int,
+                orders: str = "type") -> chex.Array:
+    """``count`` orders of the units of each scenario, ``[B, count, N]`` (``unit_type, unit_mask [B, N]``).
+
+    Order 0 is the set's own order; the others are uniform random permutations of the real units --
+    ``"type"``: within each unit type, the types in the order zh, hq, zj, bz (the order every family's
+    scenarios come in, so the policy's training order); ``"any"``: across types. Padded units stay last.
+    """
+    b, n = unit_type.shape
+    u = jax.random.uniform(key, (b, count, n))
+    rank = (unit_type[:, None, :] + u) if orders == "type" else u
+    rank = jnp.where(unit_mask[:, None, :], rank, 10.0 + jnp.arange(n))  # padding last, in its own order
+    perm = jnp.argsort(rank, axis=-1).astype(jnp.int32)
+    return perm.at[:, 0].set(jnp.arange(n, dtype=jnp.int32))
+
+
+def reorder_units(data: EnvData, index: chex.Array, perm: chex.Array) -> EnvData:
+    """Scenarios ``index [B]`` of the set, each with its units in the order ``perm [B, N]``: a set of ``B``
+    (unit ``i`` of the new scenario ``b`` is unit ``perm[b, i]`` of the old). ``J`` does not depend on the order;
+    the environment assigns units in it."""
+
+    def take(tree, axis_names):
+        out = {}
+        for name in (f.name for f in dataclasses.fields(tree)):
+            x = getattr(tree, name)[index]
+            if name in axis_names:
+                x = jax.vmap(lambda a, p_: a[p_])(x, perm)
+            out[name] = x
+        return tree.replace(**out)
+
+    return EnvData(scen=take(data.scen, _UNIT_AXIS["scen"]), der=take(data.der, _UNIT_AXIS["der"]),
+                   later=jax.vmap(lambda a, p_: a[p_])(data.later[index], perm))
+
+
+def _to_set_order(x: chex.Array, perm: chex.Array) -> chex.Array:
+    """A plan's ``[B, N]`` array in the units' order ``perm [B, N]`` back in the set's order."""
+    return jax.vmap(lambda v, p_: jnp.zeros_like(v).at[p_].set(v))(x, perm)
+
+
 def _scenario(data: EnvData, i: chex.Array):
     """Scenario ``i`` of the set: ``(Scenario, Derived)``."""
     return jax.tree_util.tree_map(lambda x: x[i], data.scen), jax.tree_util.tree_map(lambda x: x[i], data.der)
@@ -155,20 +200,56 @@ def _figures(p: Params, data: EnvData, index, target, path):
     return jax.vmap(lambda i, tt, qq: score_plans(*_scenario(data, i), p, tt, qq))(index, target, path)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 4, 9, 10))
-def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
-                     target, path, temperature: float, sampling: str):
-    """The best (feasible first, then lowest ``J``) of the plans ``target, path [B, N]`` and ``samples``
-    rollouts drawn per scenario; the given plan wins ties."""
-    b, n = target.shape
-    rep = jnp.repeat(index, samples)
-    ts, qs = rollout_policy(Policy(policy_cfg, params), p, data, rep, key, greedy=False, temperature=temperature,
-                            sampling=sampling)
-    ts = jnp.concatenate([target[:, None], ts.reshape(b, samples, n)], 1)  # the given plan is candidate 0
-    qs = jnp.concatenate([path[:, None], qs.reshape(b, samples, n)], 1)
+def _pick_best(p: Params, data: EnvData, index, ts, qs):
+    """The best (feasible first, then lowest ``J``) of plans ``ts, qs [B, P, N]``; the first wins ties."""
+    b = ts.shape[0]
     f = _figures(p, data, index, ts, qs)
     best = jnp.argmin(f.J + jnp.where(f.feasible, 0.0, 1e6), -1)
     return ts[jnp.arange(b), best], qs[jnp.arange(b), best]
+
+
+def _rollouts(policy: Policy, p: Params, data: EnvData, index, key, greedy: bool, temperature: float,
+              sampling: str, orders: str | None):
+    """One rollout per entry of ``index [R]``, in the set's unit order (``orders=None``) or in a random
+    order of :func:`unit_orders` each; plans in the set's order, ``[R, N]``."""
+    if orders is None:
+        return rollout_policy(policy, p, data, index, key, greedy=greedy, temperature=temperature,
+                              sampling=sampling)
+    k_order, k_roll = jax.random.split(key)
+    perm = unit_orders(k_order, data.scen.unit_type[index], data.scen.unit_mask[index], 2, orders)[:, 1]
+    t, q = rollout_policy(policy, p, reorder_units(data, index, perm), jnp.arange(index.shape[0]), k_roll,
+                          greedy=greedy, temperature=temperature, sampling=sampling)
+    return _to_set_order(t, perm), _to_set_order(q, perm)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 9, 10, 11))
+def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
+                     target, path, temperature: float, sampling: str, orders: str | None = None):
+    """The best (feasible first, then lowest ``J``) of the plans ``target, path [B, N]`` and ``samples``
+    rollouts drawn per scenario (each in a random unit order where ``orders`` is given); the given plan wins
+    ties."""
+    b, n = target.shape
+    ts, qs = _rollouts(Policy(policy_cfg, params), p, data, jnp.repeat(index, samples), key, False, temperature,
+                       sampling, orders)
+    ts = jnp.concatenate([target[:, None], ts.reshape(b, samples, n)], 1)  # the given plan is candidate 0
+    qs = jnp.concatenate([path[:, None], qs.reshape(b, samples, n)], 1)
+    return _pick_best(p, data, index, ts, qs)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 6))
+def _best_of_starts(policy_cfg: TrainConfig, p: Params, params, data: EnvData, starts: int, index, orders: str,
+                    key, target, path):
+    """Multi-start: the best of the plans ``target, path [B, N]`` and greedy plans in ``starts - 1`` other
+    unit orders per scenario (:func:`unit_orders`); the given plan wins ties."""
+    b, n = target.shape
+    perm = unit_orders(key, data.scen.unit_type[index], data.scen.unit_mask[index], starts, orders)[:, 1:]
+    perm = perm.reshape(b * (starts - 1), n)
+    rep = jnp.repeat(index, starts - 1)
+    t, q = rollout_policy(Policy(policy_cfg, params), p, reorder_units(data, rep, perm),
+                          jnp.arange(rep.shape[0]), key, greedy=True)
+    ts = jnp.concatenate([target[:, None], _to_set_order(t, perm).reshape(b, starts - 1, n)], 1)
+    qs = jnp.concatenate([path[:, None], _to_set_order(q, perm).reshape(b, starts - 1, n)], 1)
+    return _pick_best(p, data, index, ts, qs)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -196,15 +277,49 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
 
 
+POLISH_T_HI, POLISH_T_LO = 0.01, 5e-4  # s1, 16 starts then 8 x 300: 0.43 % at t_hi 0.01, 0.45-0.48 % at 0.03 / 0.003
+
+
+def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path: chex.Array, key: chex.PRNGKey,
+           steps: int = 300, chains: int = 8, seconds: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Local search (:func:`wta_jax.solvers.search.local_set`: ``chains`` annealing chains of ``steps`` moves,
+    then best-improvement descent) from the plans ``target, path [B, N]`` of scenarios ``index [B]``, batched.
+
+    One round with ``seconds=None``; else rounds from the best plan so far while the time left of ``seconds``
+    (for the whole batch) exceeds the last round's (the first round always runs). A round never returns a
+    plan worse than its start: it keeps the start unless it found a better feasible plan, and descent only
+    improves. Returns ``(target, path, rounds)``.
+    """
+    from wta_jax.solvers.search import local_set
+
+    t0 = time.perf_counter()  # polishing starts near an optimum: annealing from a low temperature
+    rounds, last = 0, 0.0
+    while rounds == 0 or (seconds is not None and seconds - (time.perf_counter() - t0) > last):
+        r0 = time.perf_counter()
+        key, k = jax.random.split(key)
+        target, path = jax.block_until_ready(local_set(p, data, index, jnp.asarray(target), jnp.asarray(path), k,
+                                                       chains, steps, POLISH_T_HI, POLISH_T_LO))
+        rounds, last = rounds + 1, time.perf_counter() - r0
+    return np.asarray(target), np.asarray(path), rounds
+
+
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
              batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
-             sampling: str = "target", guard: bool = True) -> tuple[np.ndarray, np.ndarray]:
+             sampling: str = "target", guard: bool = True, starts: int = 1, orders: str = "any",
+             polish_steps: int = 0, polish_seconds: float | None = None, polish_chains: int = 8
+             ) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
 
     ``guard`` (default): greedy plans never take an action after which no feasible plan remains
     (:mod:`wta_jax.guard`; exact for s1, so every s1 greedy plan is feasible). Sampled rollouts are not
     guarded (their best already includes the guarded greedy plan).
+
+    ``starts > 1`` (multi-start): also greedy plans in ``starts - 1`` other unit orders per scenario
+    (:func:`unit_orders`, ``orders``: ``"type"`` or ``"any"``), keeping the best; with ``samples`` too, each
+    sampled rollout then runs in a random order. ``polish_steps`` / ``polish_seconds`` (per scenario): local
+    search from the best plan so far (:func:`polish`). Each stage keeps the best plan of the ones before, so
+    none makes a plan worse.
 
     ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
     8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
@@ -217,9 +332,16 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
         raise ValueError(f"the sampling temperature must be positive, not {temperature}")
     if sampling not in SAMPLING:
         raise ValueError(f"unknown sampling {sampling!r}; choose one of {', '.join(SAMPLING)}")
+    if orders not in ORDERS:
+        raise ValueError(f"unknown unit orders {orders!r}; choose one of {', '.join(ORDERS)}")
+    if starts < 1 or samples < 0 or polish_steps < 0 or polish_chains < 1:
+        raise ValueError(f"starts >= 1, samples >= 0, polish_steps >= 0 and polish_chains >= 1 are needed; got "
+                         f"{starts}, {samples}, {polish_steps}, {polish_chains}")
+    if polish_seconds is not None and not polish_seconds > 0:
+        raise ValueError(f"the polish time must be positive, not {polish_seconds}")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
-    batch = max(1, batch // max(samples, 1))
+    batch = max(1, batch // max(samples + starts - 1, 1))
     ts, qs = [], []
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
@@ -227,9 +349,16 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
         t, q, ok = (np.array(x) for x in greedy_batch(policy.config, p, policy.params, data, idx, False))
         if guard:
             _guarded_greedy(policy, p, data, np.asarray(idx), t, q, ok)
+        if starts > 1:
+            t, q = _best_of_starts(policy.config, p, policy.params, data, starts, idx, orders,
+                                   jax.random.fold_in(k, 1), jnp.asarray(t), jnp.asarray(q))
         if samples:
             t, q = _best_of_samples(policy.config, p, policy.params, data, samples, idx, k, jnp.asarray(t),
-                                    jnp.asarray(q), float(temperature), sampling)
+                                    jnp.asarray(q), float(temperature), sampling, orders if starts > 1 else None)
+        if polish_steps or polish_seconds:
+            seconds = None if polish_seconds is None else polish_seconds * int(idx.shape[0])
+            t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(k, 2), polish_steps or 300, polish_chains,
+                             seconds)
         if repair:
             t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
         ts.append(np.asarray(t))

@@ -189,15 +189,15 @@ def random_set(p: Params, data: EnvData, indices: chex.Array, key: chex.PRNGKey,
     return jax.vmap(one)(indices, jax.random.split(key, indices.shape[0]))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 6, 7))
+@functools.partial(jax.jit, static_argnums=(0, 6, 7, 8, 9))
 def local_set(p: Params, data: EnvData, indices: chex.Array, target: chex.Array, path: chex.Array,
-              key: chex.PRNGKey, chains: int = 32, steps: int = 2000):
-    """Annealing from the given plans, then best-improvement descent; keeps the start plan if nothing feasible
-    better was found."""
+              key: chex.PRNGKey, chains: int = 32, steps: int = 2000, t_hi: float = 0.05, t_lo: float = 5e-4):
+    """Annealing from the given plans (temperature ``t_hi`` down to ``t_lo``), then best-improvement descent;
+    keeps the start plan if nothing feasible better was found."""
 
     def one(i, t0, q0, kk):
         scen, der = _at(data.scen, i), _at(data.der, i)
-        bt, bq, bj = anneal(scen, der, p, kk, t0, q0, chains, steps)
+        bt, bq, bj = anneal(scen, der, p, kk, t0, q0, chains, steps, t_hi, t_lo)
         f0 = cost(scen, der, p, t0, q0)
         use = bj < jnp.where(f0.feasible, f0.J, jnp.inf)
         t, q = jnp.where(use, bt, t0), jnp.where(use, bq, q0)
