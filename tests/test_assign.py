@@ -117,7 +117,7 @@ def test_same_forces_in_metres_and_lonlat_give_the_same_plan(assigned, tmp_path)
 def test_assign_with_the_shipped_policy_from_another_folder(assigned, tmp_path, monkeypatch, capsys):
     """The shipped policy is found from any folder (it travels in the package), for assign and for plan."""
     monkeypatch.chdir(tmp_path)
-    assert wta_main(["assign", "--forces", EXAMPLE, "--out", "p", "--method", "policy", "--samples", "4"]) == 0
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", "p", "--method", "policy", "--starts", "4"]) == 0
     rec = json.loads((tmp_path / "p" / "plan.json").read_text())
     assert rec["method"] == "policy" and rec["figures"]["feasible"]
     exact = json.loads((assigned / "plan.json").read_text())["figures"]["J"]
@@ -262,3 +262,15 @@ def test_transverse_mercator_round_trip_and_the_maps_prj():
     o = TransverseMercator(lon0=10.0, lat0=45.0, k0=1.0, false_easting=100.0, false_northing=200.0)
     e, n = o.forward(np.array([10.0]), np.array([45.0]))
     assert (float(e[0]), float(n[0])) == pytest.approx((100.0, 200.0), abs=1e-6)
+
+
+def test_every_subcommand_prints_its_help(capsys):
+    """argparse formats help with %: a help text holding a bare % (as in "99.2 % feasible") must not break it."""
+    from wta_jax.cli import COMMANDS, build_parser
+
+    build_parser()
+    for name in sorted(COMMANDS):
+        with pytest.raises(SystemExit) as exc:
+            wta_main([name, "--help"])
+        assert exc.value.code == 0, name
+        assert "--" in capsys.readouterr().out

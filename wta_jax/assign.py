@@ -1,7 +1,7 @@
 """From a map and a user's forces to a plan in a folder (``wta assign``): the whole pipeline for one situation.
 
     FORCES.json + map -> preprocessing (paths and metrics, once) -> a one-scenario set (scenario.npz)
-      -> a solver: exact, the policy (guarded greedy, best of samples, then local search in the time left),
+      -> a solver: exact, the policy (multi-start greedy over unit orders, then local search in the time left),
          or local search
       -> plan.json (the plan, every figure of MODEL.md section 4, the groups), plan.geojson, plan.png, plan.md
 
@@ -43,7 +43,9 @@ class AssignConfig:
     time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
                                         "time after its own plans goes to local search from its best plan")
     policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
-    samples: int = _f(64, "policy: best of the guarded greedy plan and this many sampled rollouts")
+    starts: int = _f(64, "policy: best of greedy plans in this many unit orders (multi-start; the first is the "
+                         "file's order, guarded)")
+    samples: int = _f(0, "policy: also this many sampled rollouts (each in a random unit order)")
     seed: int = _f(0, "random seed (sampling, local search)")
     candidates: bool = _f(False, "also write plan_candidates.geojson: every candidate path with its metrics")
 
@@ -100,8 +102,9 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
 
     policy = load_policy(cfg.policy)
     t0 = time.perf_counter()
-    target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed))
-    detail = f"guarded greedy and best of {cfg.samples} samples, {time.perf_counter() - t0:.2f} s"
+    target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), starts=cfg.starts)
+    detail = (f"best of greedy plans in {cfg.starts} unit orders (the first guarded)"
+              + (f" and {cfg.samples} samples" if cfg.samples else "") + f", {time.perf_counter() - t0:.2f} s")
     if cfg.time_limit is not None:
         rounds, key, last = 0, jax.random.PRNGKey(cfg.seed + 1), 0.0
         while cfg.time_limit - (time.perf_counter() - t0) > last:  # room for one more round like the last
@@ -139,8 +142,8 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
         raise ValueError(f"unknown method {cfg.method!r}; choose one of {', '.join(METHODS)}")
     if cfg.time_limit is not None and not cfg.time_limit > 0:
         raise ValueError(f"--time-limit must be positive, got {cfg.time_limit}")
-    if cfg.samples < 0:
-        raise ValueError(f"--samples must be >= 0, got {cfg.samples}")
+    if cfg.samples < 0 or cfg.starts < 1:
+        raise ValueError(f"--samples must be >= 0 and --starts >= 1, got {cfg.samples} and {cfg.starts}")
     out = os.path.abspath(cfg.out)
     parent = os.path.dirname(out)
     if not os.path.isdir(parent):

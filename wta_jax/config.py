@@ -41,7 +41,7 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[s
         opt = "--" + f.name.replace("_", "-")
         tp, optional = _base_type(hints[f.name])
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore
-        helptext = f.metadata.get("help", "") + f" (default: {default})"
+        helptext = (f.metadata.get("help", "") + f" (default: {default})").replace("%", "%%")  # argparse formats it
         if tp is bool:
             parser.add_argument(opt, dest=f.name, action=argparse.BooleanOptionalAction, default=default,
                                 help=helptext)

@@ -1,0 +1,255 @@
+"""The anytime picture: mean gap against time per scenario, for every way this project plans (issue: one policy
+for every size).
+
+For each family, a held-out set (the bundled Helsinki map, seed 999: scenarios the policy never trained on) is
+planned by: the policy greedy (cover guard), best of k sampled rollouts, multi-start over k unit orders, the
+policy followed by local-search polishing, local search alone at several budgets, AGA, and (s1-s3) the exact
+solver. The gap is ``J / J* - 1`` over scenarios whose plan is feasible, with ``J*`` the exact optimum for s1-s3
+and, for s4-s5 (too large for the exact solver), the best plan any method found, local search with 100 times
+the largest budget included. Time per scenario is the wall time of a batched call over the whole set divided by
+its size, measured on a second call (compilation excluded), on this machine, alone.
+
+Writes ``experiments/results/anytime_<family>.json`` (one row per method and budget; a rerun skips the rows it
+has), ``anytime_<family>.png`` and ``anytime.md``.
+
+    python experiments/anytime.py --families s1 s2 s3 --count 256
+    python experiments/anytime.py --families s4 s5 --count 64 --budget large
+    python experiments/anytime.py --budget quick            # a minute: 16 s1 scenarios, few budgets
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+RESULTS = os.path.join(HERE, "results")
+
+FULL = {"samples": (4, 16, 64, 256), "starts": (4, 16, 64, 256), "polish": ((16, 100), (16, 300), (64, 1000)),
+        "local": ((8, 100), (8, 400), (32, 2000)), "ga": (50, 200)}
+QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((16, 100),), "local": ((8, 100),), "ga": (20,)}
+# s4 and s5: fewer budgets, so that the reference (local search at 100 x the largest budget) fits a session.
+LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 300),), "local": ((8, 100), (8, 400)), "ga": (50,)}
+
+
+def make_set(family: str, count: int, seed: int, folder: str) -> str:
+    from preprocessing.scenarios import generate_set, load_map, write_set
+    from wta_jax.params import Params
+
+    out = os.path.join(folder, f"heldout_{family}_{count}_{seed}.npz")
+    if not os.path.exists(out):
+        params = Params().to_dict()
+        write_set(out, generate_set(load_map(None, params), family, count, seed, params,
+                                    workers=os.cpu_count() or 1))
+    return out
+
+
+def timed(fn):
+    """``(result, seconds)`` of the second of two calls (the first compiles)."""
+    import jax
+
+    jax.block_until_ready(fn())
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    return out, time.perf_counter() - t0
+
+
+def methods(budget: dict, exact_ok: bool):
+    """``(name, budget label, x for ordering, runner(policy, p, data) -> (target, path))`` for every method."""
+    import jax
+    import jax.numpy as jnp
+
+    from wta_jax.plan import plan_set
+    from wta_jax.solvers import solve
+    from wta_jax.solvers.ga import ga_set
+    from wta_jax.solvers.search import greedy_set, local_set
+
+    key = jax.random.PRNGKey(0)
+    out = [("policy greedy", "-", 0, lambda pol, p, d: plan_set(pol, p, d))]
+    for k in budget["samples"]:
+        out.append(("policy best of k", f"k={k}", k, lambda pol, p, d, k=k: plan_set(pol, p, d, k, key)))
+    for k in budget["starts"]:
+        out.append(("policy multi-start", f"k={k}", k, lambda pol, p, d, k=k: plan_set(pol, p, d, starts=k, key=key)))
+    for k, steps in budget["polish"]:
+        out.append(("policy multi-start + polish", f"k={k}, 8x{steps}", steps,
+                    lambda pol, p, d, k=k, s=steps: plan_set(pol, p, d, starts=k, key=key, polish_steps=s)))
+
+    def local(p, d, chains, steps):
+        idx = jnp.arange(d.num_scenarios)
+        t, q = greedy_set(p, d, idx, True)
+        return local_set(p, d, idx, t, q, key, chains, steps)
+
+    for chains, steps in budget["local"]:
+        out.append(("local search", f"{chains}x{steps}", chains * steps,
+                    lambda pol, p, d, c=chains, s=steps: local(p, d, c, s)))
+
+    def ga(p, d, generations):
+        idx = jnp.arange(d.num_scenarios)
+        t, q = greedy_set(p, d, idx, True)
+        return ga_set(p, d, idx, t, q, key, 128, generations)
+
+    for g in budget["ga"]:
+        out.append(("AGA", f"128x{g}", g, lambda pol, p, d, g=g: ga(p, d, g)))
+    out.append(("myopic greedy", "-", 0, lambda pol, p, d: greedy_set(p, d, jnp.arange(d.num_scenarios), True)))
+    if exact_ok:
+        out.append(("exact", "-", 0, lambda pol, p, d: (lambda r: (r.target, r.path))(solve("exact", p, d))))
+    return out
+
+
+def run_family(family: str, count: int, seed: int, budget: dict, folder: str, tag: str = "") -> dict:
+    import jax.numpy as jnp
+    import numpy as np
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import atomic_write_text, load_set, set_params
+    from wta_jax.model import cost_set, scenarios_from_set
+    from wta_jax.plan import load_policy
+    from wta_jax.solvers.exact import MAX_UNITS
+
+    path = os.path.join(RESULTS, f"anytime_{family}{tag}.json")
+    doc = json.load(open(path)) if os.path.exists(path) else {"family": family, "count": count, "rows": []}
+    if doc.get("count") != count:
+        doc = {"family": family, "count": count, "rows": []}
+    d = load_set(make_set(family, count, seed, folder))
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    policy = load_policy()
+    exact_ok = d["unit_type"].shape[1] <= MAX_UNITS
+    plans = {}
+    for name, label, x, fn in methods(budget, exact_ok):
+        done = next((r for r in doc["rows"] if r["method"] == name and r["budget"] == label), None)
+        if done is not None and "J" in done:
+            plans[(name, label)] = (np.asarray(done["J"]), np.asarray(done["feasible"]))
+            continue
+        (t, q), sec = timed(lambda: fn(policy, p, data))
+        f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
+        J, feas = np.asarray(f.J, float), np.asarray(f.feasible)
+        row = {"method": name, "budget": label, "x": x, "ms_per_scenario": 1000 * sec / data.num_scenarios,
+               "J": J.tolist(), "feasible": feas.tolist()}
+        doc["rows"] = [r for r in doc["rows"] if not (r["method"] == name and r["budget"] == label)] + [row]
+        atomic_write_text(path, json.dumps(doc) + "\n")
+        plans[(name, label)] = (J, feas)
+        print(f"{family} {name:30s} {label:14s} {row['ms_per_scenario']:9.2f} ms/scen, feasible {feas.mean():6.1%}",
+              flush=True)
+    if not exact_ok and not any(r["method"] == "reference" for r in doc["rows"]):
+        # The reference for families too large for the exact solver: local search at 100 x the largest budget.
+        chains, steps = max(budget["local"], key=lambda cs: cs[0] * cs[1])
+        import jax
+
+        from wta_jax.solvers.search import greedy_set, local_set
+
+        idx = jnp.arange(data.num_scenarios)
+        t, q = greedy_set(p, data, idx, True)
+        t0 = time.perf_counter()
+        for r in range(10):  # 10 rounds of 10 x the steps: 100 x the budget
+            t, q = local_set(p, data, idx, t, q, jax.random.PRNGKey(100 + r), chains, 10 * steps)
+        f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
+        doc["rows"].append({"method": "reference", "budget": f"local {chains}x{steps} x100", "x": 0,
+                            "ms_per_scenario": 1000 * (time.perf_counter() - t0) / data.num_scenarios,
+                            "J": np.asarray(f.J, float).tolist(), "feasible": np.asarray(f.feasible).tolist()})
+        atomic_write_text(path, json.dumps(doc) + "\n")
+    return summarise(doc, exact_ok)
+
+
+def summarise(doc: dict, exact_ok: bool) -> dict:
+    """Mean gap (over feasible plans) and feasible share per row, against exact or the best plan found."""
+    import numpy as np
+
+    rows = doc["rows"]
+    Js = np.array([np.where(r["feasible"], r["J"], np.inf) for r in rows])
+    if exact_ok:
+        ref = Js[[r["method"] == "exact" for r in rows]][0]
+    else:
+        ref = Js.min(axis=0)
+    ok = np.isfinite(ref)
+    table = []
+    for r, J in zip(rows, Js):
+        feas = np.isfinite(J) & ok
+        gap = J[feas] / ref[feas] - 1
+        table.append({"method": r["method"], "budget": r["budget"], "ms_per_scenario": r["ms_per_scenario"],
+                      "feasible": float(np.mean(r["feasible"])), "mean_gap": float(np.mean(gap)) if gap.size else None,
+                      "reference": "exact" if exact_ok else "best found"})
+    return {"family": doc["family"], "count": doc["count"], "table": table}
+
+
+def draw(summary: dict, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wta_jax.render import _save
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    by = {}
+    for r in summary["table"]:
+        if r["mean_gap"] is None or r["method"] in ("exact", "reference"):
+            continue
+        by.setdefault(r["method"], []).append(r)
+    for name, rows in by.items():
+        rows = sorted(rows, key=lambda r: r["ms_per_scenario"])
+        ax.plot([r["ms_per_scenario"] for r in rows], [100 * max(r["mean_gap"], 1e-4) for r in rows], "o-",
+                label=name, ms=4)
+    for r in summary["table"]:
+        if r["method"] == "exact":
+            ax.axvline(r["ms_per_scenario"], color="k", ls="--", lw=1, label=f"exact ({r['ms_per_scenario']:.0f} ms)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("time per scenario (ms, batched, this 2-core CPU)")
+    ax.set_ylabel(f"mean gap to {summary['table'][0]['reference']} (%)")
+    ax.set_title(f"{summary['family']}: {summary['count']} held-out Helsinki scenarios")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    _save(fig, out)
+
+
+def markdown(summaries: list[dict]) -> str:
+    lines = ["# Anytime planning: mean gap against time per scenario", "",
+             "`python experiments/anytime.py` (see its docstring); gap over feasible plans, time per scenario of a "
+             "batched call after compilation, this 2-core CPU.", ""]
+    for s in summaries:
+        lines += [f"## {s['family']} ({s['count']} scenarios, against {s['table'][0]['reference']})", "",
+                  "| method | budget | ms per scenario | feasible | mean gap |", "| --- | --- | --- | --- | --- |"]
+        for r in s["table"]:
+            gap = "-" if r["mean_gap"] is None else f"{100 * r['mean_gap']:.3f} %"
+            lines.append(f"| {r['method']} | {r['budget']} | {r['ms_per_scenario']:.2f} | {r['feasible']:.1%} | {gap} |")
+        lines += ["", f"![{s['family']}](results/anytime_{s['family']}.png)", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--families", nargs="+", default=["s1", "s2", "s3"])
+    ap.add_argument("--count", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=999)
+    ap.add_argument("--budget", choices=["quick", "full", "large"], default="full",
+                    help="full: every budget; large: fewer, for s4 and s5; quick: 16 s1 scenarios, a minute")
+    ap.add_argument("--sets", default=os.path.join(RESULTS, "sets"), help="folder for the held-out sets")
+    args = ap.parse_args(argv)
+    from wta_jax.io import atomic_write_text
+
+    budget = {"full": FULL, "large": LARGE, "quick": QUICK}[args.budget]
+    count = 16 if args.budget == "quick" else args.count
+    families = ["s1"] if args.budget == "quick" else args.families
+    os.makedirs(args.sets, exist_ok=True)
+    summaries = []
+    for fam in families:
+        tag = "_quick" if args.budget == "quick" else ""
+        s = run_family(fam, count, args.seed, budget, args.sets, tag)
+        draw(s, os.path.join(RESULTS, f"anytime_{fam}{tag}.png"))
+        summaries.append(s)
+    if args.budget != "quick":  # the report holds every family with results, not only this run's
+        done = [f for f in ("s1", "s2", "s3", "s4", "s5") if os.path.exists(os.path.join(RESULTS, f"anytime_{f}.json"))]
+        every = [summarise(json.load(open(os.path.join(RESULTS, f"anytime_{f}.json"))), f in ("s1", "s2", "s3"))
+                 for f in done]
+        atomic_write_text(os.path.join(HERE, "anytime.md"), markdown(every))
+    print(markdown(summaries))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
