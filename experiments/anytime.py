@@ -13,7 +13,7 @@ Writes ``experiments/results/anytime_<family>.json`` (one row per method and bud
 has), ``anytime_<family>.png`` and ``anytime.md``.
 
     python experiments/anytime.py --families s1 s2 s3 --count 256
-    python experiments/anytime.py --families s4 s5 --count 64 --budget large
+    python experiments/anytime.py --families s4 s5 --count 64 --budget large [--reference-factor 10]
     python experiments/anytime.py --budget quick            # a minute: 16 s1 scenarios, few budgets
 """
 from __future__ import annotations
@@ -37,15 +37,10 @@ LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 300),), "local": 
 
 
 def make_set(family: str, count: int, seed: int, folder: str) -> str:
-    from preprocessing.scenarios import generate_set, load_map, write_set
-    from wta_jax.params import Params
+    """The held-out set of ``family`` on the bundled map (made once, then reused)."""
+    from experiments.evaluate_policy import make_set as make
 
-    out = os.path.join(folder, f"heldout_{family}_{count}_{seed}.npz")
-    if not os.path.exists(out):
-        params = Params().to_dict()
-        write_set(out, generate_set(load_map(None, params), family, count, seed, params,
-                                    workers=os.cpu_count() or 1))
-    return out
+    return make(None, family, count, seed, os.path.join(folder, f"heldout_{family}_{count}_{seed}.npz"))
 
 
 def timed(fn):
@@ -100,7 +95,8 @@ def methods(budget: dict, exact_ok: bool):
     return out
 
 
-def run_family(family: str, count: int, seed: int, budget: dict, folder: str, tag: str = "") -> dict:
+def run_family(family: str, count: int, seed: int, budget: dict, folder: str, tag: str = "",
+               reference_factor: int = 100) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
@@ -136,7 +132,8 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
         print(f"{family} {name:30s} {label:14s} {row['ms_per_scenario']:9.2f} ms/scen, feasible {feas.mean():6.1%}",
               flush=True)
     if not exact_ok and not any(r["method"] == "reference" for r in doc["rows"]):
-        # The reference for families too large for the exact solver: local search at 100 x the largest budget.
+        # The reference for families too large for the exact solver: local search at reference_factor x the
+        # largest budget (rounds of 10 x its steps), from the myopic greedy plan.
         chains, steps = max(budget["local"], key=lambda cs: cs[0] * cs[1])
         import jax
 
@@ -145,10 +142,10 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
         idx = jnp.arange(data.num_scenarios)
         t, q = greedy_set(p, data, idx, True)
         t0 = time.perf_counter()
-        for r in range(10):  # 10 rounds of 10 x the steps: 100 x the budget
+        for r in range(max(1, reference_factor // 10)):  # rounds of 10 x the steps
             t, q = local_set(p, data, idx, t, q, jax.random.PRNGKey(100 + r), chains, 10 * steps)
         f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
-        doc["rows"].append({"method": "reference", "budget": f"local {chains}x{steps} x100", "x": 0,
+        doc["rows"].append({"method": "reference", "budget": f"local {chains}x{steps} x{reference_factor}", "x": 0,
                             "ms_per_scenario": 1000 * (time.perf_counter() - t0) / data.num_scenarios,
                             "J": np.asarray(f.J, float).tolist(), "feasible": np.asarray(f.feasible).tolist()})
         atomic_write_text(path, json.dumps(doc) + "\n")
@@ -229,6 +226,9 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", choices=["quick", "full", "large"], default="full",
                     help="full: every budget; large: fewer, for s4 and s5; quick: 16 s1 scenarios, a minute")
     ap.add_argument("--sets", default=os.path.join(RESULTS, "sets"), help="folder for the held-out sets")
+    ap.add_argument("--reference-factor", type=int, default=100,
+                    help="s4, s5: the reference is local search at this many times the largest budget (a multiple "
+                         "of 10)")
     args = ap.parse_args(argv)
     from wta_jax.io import atomic_write_text
 
@@ -239,7 +239,7 @@ def main(argv=None) -> int:
     summaries = []
     for fam in families:
         tag = "_quick" if args.budget == "quick" else ""
-        s = run_family(fam, count, args.seed, budget, args.sets, tag)
+        s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor)
         draw(s, os.path.join(RESULTS, f"anytime_{fam}{tag}.png"))
         summaries.append(s)
     if args.budget != "quick":  # the report holds every family with results, not only this run's

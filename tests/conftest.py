@@ -60,3 +60,14 @@ def zug_ctx(params):
 def zug_set(zug_ctx, params):
     """A small real-map set: 3 scenarios, 4 units, 3 targets, 6 paths per pair."""
     return generate_set(zug_ctx, "s1", 3, 7, params, units=4, targets=3, paths=6, progress=False)
+
+
+@pytest.fixture(scope="module")
+def zug_env(zug_set):
+    """``(params, EnvData)`` of :func:`zug_set` on the device."""
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+
+    p = set_params(zug_set)
+    return p, make_env_data(scenarios_from_set(zug_set), p)

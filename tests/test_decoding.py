@@ -19,12 +19,6 @@ from wta_jax.plan import (_to_set_order, load_policy, plan_set, polish, reorder_
 
 
 @pytest.fixture(scope="module")
-def small(zug_set):
-    p = set_params(zug_set)
-    return p, make_env_data(scenarios_from_set(zug_set), p)
-
-
-@pytest.fixture(scope="module")
 def larger(zug_ctx, params):
     """A second set on the same map with more units, targets and paths: 5 units, 4 targets, 7 paths."""
     return generate_set(zug_ctx, "s1", 2, 8, params, units=5, targets=4, paths=7, progress=False)
@@ -78,8 +72,8 @@ def test_unit_orders_are_permutations_within_types_and_keep_padding_last():
     assert any(np.any(np.diff(np.asarray(ut[0])[any_perm[0, o]]) < 0) for o in range(16))  # types mixed
 
 
-def test_reordered_units_give_the_same_cost(small):
-    p, data = small
+def test_reordered_units_give_the_same_cost(zug_env):
+    p, data = zug_env
     n = data.scen.unit_type.shape[1]
     perm = jnp.asarray(np.stack([np.random.default_rng(s).permutation(n) for s in range(data.num_scenarios)]))
     mini = reorder_units(data, jnp.arange(data.num_scenarios), perm)
@@ -99,8 +93,8 @@ def test_reordered_units_give_the_same_cost(small):
         assert j_new == pytest.approx(j_old, rel=1e-5)
 
 
-def test_multi_start_plans_are_legal_and_never_worse_than_greedy(small, policy):
-    p, data = small
+def test_multi_start_plans_are_legal_and_never_worse_than_greedy(zug_env, policy):
+    p, data = zug_env
     t1, q1 = plan_set(policy, p, data)
     j1, f1 = _figures(p, data, t1, q1)
     for kw in (dict(starts=6, orders="any"), dict(starts=6, orders="type"), dict(starts=4, samples=4)):
@@ -115,8 +109,8 @@ def test_multi_start_plans_are_legal_and_never_worse_than_greedy(small, policy):
     np.testing.assert_array_equal(a[0], b[0])
 
 
-def test_polish_never_worsens_and_keeps_its_budget(small, policy):
-    p, data = small
+def test_polish_never_worsens_and_keeps_its_budget(zug_env, policy):
+    p, data = zug_env
     t0, q0 = plan_set(policy, p, data, guard=False)
     j0, f0 = _figures(p, data, t0, q0)
     idx = jnp.arange(data.num_scenarios)

@@ -85,13 +85,6 @@ def test_exact_refuses_above_12_units():
 
 
 @pytest.fixture(scope="module")
-def zug_env(zug_set):
-    from wta_jax.io import set_params
-    p = set_params(zug_set)
-    return p, make_env_data(scenarios_from_set(zug_set), p)
-
-
-@pytest.fixture(scope="module")
 def s1_set(zug_ctx, params):
     from preprocessing.scenarios import generate_set
     return generate_set(zug_ctx, "s1", 4, 21, params, paths=6, progress=False)
