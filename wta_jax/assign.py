@@ -94,25 +94,20 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
         budget = "" if cfg.time_limit is None else f" within {cfg.time_limit:g} s"
         return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s"
-    # The policy: guarded greedy and sampled rollouts, then local search from its best plan in the time left.
+    # The policy: multi-start greedy (and sampled rollouts), then local search from its best plan in the time left.
     import jax.numpy as jnp
 
-    from wta_jax.plan import load_policy, plan_set
-    from wta_jax.solvers.search import local_set
+    from wta_jax.plan import load_policy, plan_set, polish
 
     policy = load_policy(cfg.policy)
     t0 = time.perf_counter()
     target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), starts=cfg.starts)
     detail = (f"best of greedy plans in {cfg.starts} unit orders (the first guarded)"
               + (f" and {cfg.samples} samples" if cfg.samples else "") + f", {time.perf_counter() - t0:.2f} s")
-    if cfg.time_limit is not None:
-        rounds, key, last = 0, jax.random.PRNGKey(cfg.seed + 1), 0.0
-        while cfg.time_limit - (time.perf_counter() - t0) > last:  # room for one more round like the last
-            r0 = time.perf_counter()
-            key, k = jax.random.split(key)
-            t, q = local_set(params, env_data, jnp.arange(1), jnp.asarray(target), jnp.asarray(path), k)
-            target, path = np.asarray(t), np.asarray(q)
-            rounds, last = rounds + 1, time.perf_counter() - r0
+    if cfg.time_limit is not None:  # rounds of wta solve's local search (32 x 2000) while time is left
+        target, path, rounds = polish(params, env_data, jnp.arange(1), target, path, jax.random.PRNGKey(cfg.seed + 1),
+                                      steps=2000, chains=32, seconds=cfg.time_limit - (time.perf_counter() - t0),
+                                      t_hi=0.05, t_lo=5e-4, min_rounds=0)
         detail += f"; then {rounds} round(s) of local search from its best plan within {cfg.time_limit:g} s"
     return np.asarray(target), np.asarray(path), "policy", detail
 

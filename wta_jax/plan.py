@@ -217,7 +217,14 @@ def _rollouts(policy: Policy, p: Params, data: EnvData, index, key, greedy: bool
                               sampling=sampling)
     k_order, k_roll = jax.random.split(key)
     perm = unit_orders(k_order, data.scen.unit_type[index], data.scen.unit_mask[index], 2, orders)[:, 1]
-    t, q = rollout_policy(policy, p, reorder_units(data, index, perm), jnp.arange(index.shape[0]), k_roll,
+    return _rollouts_in_order(policy, p, data, index, perm, k_roll, greedy, temperature, sampling)
+
+
+def _rollouts_in_order(policy: Policy, p: Params, data: EnvData, index, perm, key, greedy: bool,
+                       temperature: float = 1.0, sampling: str = "target"):
+    """One rollout per entry of ``index [R]`` with its units in the order ``perm [R, N]``; plans in the set's
+    order, ``[R, N]``."""
+    t, q = rollout_policy(policy, p, reorder_units(data, index, perm), jnp.arange(index.shape[0]), key,
                           greedy=greedy, temperature=temperature, sampling=sampling)
     return _to_set_order(t, perm), _to_set_order(q, perm)
 
@@ -244,11 +251,9 @@ def _best_of_starts(policy_cfg: TrainConfig, p: Params, params, data: EnvData, s
     b, n = target.shape
     perm = unit_orders(key, data.scen.unit_type[index], data.scen.unit_mask[index], starts, orders)[:, 1:]
     perm = perm.reshape(b * (starts - 1), n)
-    rep = jnp.repeat(index, starts - 1)
-    t, q = rollout_policy(Policy(policy_cfg, params), p, reorder_units(data, rep, perm),
-                          jnp.arange(rep.shape[0]), key, greedy=True)
-    ts = jnp.concatenate([target[:, None], _to_set_order(t, perm).reshape(b, starts - 1, n)], 1)
-    qs = jnp.concatenate([path[:, None], _to_set_order(q, perm).reshape(b, starts - 1, n)], 1)
+    t, q = _rollouts_in_order(Policy(policy_cfg, params), p, data, jnp.repeat(index, starts - 1), perm, key, True)
+    ts = jnp.concatenate([target[:, None], t.reshape(b, starts - 1, n)], 1)
+    qs = jnp.concatenate([path[:, None], q.reshape(b, starts - 1, n)], 1)
     return _pick_best(p, data, index, ts, qs)
 
 
@@ -277,28 +282,31 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
 
 
-POLISH_T_HI, POLISH_T_LO = 0.01, 5e-4  # s1, 16 starts then 8 x 300: 0.43 % at t_hi 0.01, 0.45-0.48 % at 0.03 / 0.003
+# Polishing starts near an optimum: annealing from a low temperature (s1, 16 starts then 8 x 300: 0.43 % at
+# t_hi 0.01, 0.45-0.48 % at 0.03 / 0.003).
+POLISH_T_HI, POLISH_T_LO = 0.01, 5e-4
 
 
 def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path: chex.Array, key: chex.PRNGKey,
-           steps: int = 300, chains: int = 8, seconds: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+           steps: int = 300, chains: int = 8, seconds: float | None = None, t_hi: float = POLISH_T_HI,
+           t_lo: float = POLISH_T_LO, min_rounds: int = 1) -> tuple[np.ndarray, np.ndarray, int]:
     """Local search (:func:`wta_jax.solvers.search.local_set`: ``chains`` annealing chains of ``steps`` moves,
     then best-improvement descent) from the plans ``target, path [B, N]`` of scenarios ``index [B]``, batched.
 
     One round with ``seconds=None``; else rounds from the best plan so far while the time left of ``seconds``
-    (for the whole batch) exceeds the last round's (the first round always runs). A round never returns a
+    (for the whole batch) exceeds the last round's (the first ``min_rounds`` always run). A round never returns a
     plan worse than its start: it keeps the start unless it found a better feasible plan, and descent only
     improves. Returns ``(target, path, rounds)``.
     """
     from wta_jax.solvers.search import local_set
 
-    t0 = time.perf_counter()  # polishing starts near an optimum: annealing from a low temperature
+    t0 = time.perf_counter()
     rounds, last = 0, 0.0
-    while rounds == 0 or (seconds is not None and seconds - (time.perf_counter() - t0) > last):
+    while rounds < min_rounds or (seconds is not None and seconds - (time.perf_counter() - t0) > last):
         r0 = time.perf_counter()
         key, k = jax.random.split(key)
         target, path = jax.block_until_ready(local_set(p, data, index, jnp.asarray(target), jnp.asarray(path), k,
-                                                       chains, steps, POLISH_T_HI, POLISH_T_LO))
+                                                       chains, steps, t_hi, t_lo))
         rounds, last = rounds + 1, time.perf_counter() - r0
     return np.asarray(target), np.asarray(path), rounds
 
