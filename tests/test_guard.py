@@ -16,7 +16,7 @@ from wta_jax.guard import disjoint_unions, endgame_units, subsets, unit_sets
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import HQ, ZH, Params
 from wta_jax.plan import Policy, greedy_batch, plan_set
-from wta_jax.train import TrainConfig
+from wta_jax.agents.gsppo import TrainConfig
 
 S1_TYPES = np.array([0, 1, 2, 2, 2, 3, 3])  # zh, hq, 3 zj, 2 bz
 

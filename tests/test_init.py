@@ -1,4 +1,4 @@
-"""The orthogonal initialiser in plain JAX (wta_jax/init.py): flax's draw, without LAPACK's QR."""
+"""The orthogonal initialiser in plain JAX (wta_jax/agents/init.py): flax's draw, without LAPACK's QR."""
 from __future__ import annotations
 
 import flax.linen as nn
@@ -6,8 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from wta_jax.init import householder_qr, orthogonal
-from wta_jax.train import TrainConfig, make_parts
+from wta_jax.agents.init import householder_qr, orthogonal
+from wta_jax.agents.gsppo import TrainConfig, make_parts
 
 
 @pytest.mark.parametrize("shape,scale", [((22, 32), 2.0 ** 0.5), ((32, 32), 1.0), ((81, 16), 0.01), ((4, 5, 3), 1.0)])

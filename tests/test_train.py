@@ -15,10 +15,10 @@ import pytest
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
-from wta_jax.npe import npe
+from wta_jax.agents.npe import npe
 from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set, sample_action
-from wta_jax.run import Trainer, train_run
-from wta_jax.train import TrainConfig, make_parts
+from wta_jax.training.driver import Trainer, train_run
+from wta_jax.agents.gsppo import TrainConfig, make_parts
 
 TINY = dict(num_envs=16, num_steps=8, seq_len=4, update_epochs=2, num_minibatches=2, hidden=16)
 
@@ -236,8 +236,8 @@ from reference import random_scenario_arrays, stack
 from wta_jax.env import make_env_data
 from wta_jax.model import scenarios_from_set
 from wta_jax.params import Params
-from wta_jax.run import Trainer
-from wta_jax.train import TrainConfig
+from wta_jax.training.driver import Trainer
+from wta_jax.agents.gsppo import TrainConfig
 assert len(jax.devices()) == 2, jax.devices()
 rng = np.random.default_rng(0)
 data = stack([random_scenario_arrays(rng, 4, 2, 3) for _ in range(4)])

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from wta_jax.train_config import _f
+from wta_jax.config import _f
 
 METHODS = ("auto", "exact", "policy", "local")
 AUTO_EXACT_UNITS = 10

@@ -187,8 +187,8 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.run import Trainer
-    from wta_jax.train import TrainConfig
+    from wta_jax.training.driver import Trainer
+    from wta_jax.agents.gsppo import TrainConfig
 
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
@@ -239,8 +239,8 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
     from wta_jax.plan import PLAN_BATCH, Policy, greedy_batch, plan_set
-    from wta_jax.run import Trainer
-    from wta_jax.train import TrainConfig
+    from wta_jax.training.driver import Trainer
+    from wta_jax.agents.gsppo import TrainConfig
 
     if data is None:
         p = set_params(d)

@@ -12,8 +12,7 @@ import os
 import sys
 from typing import Callable
 
-from wta_jax.config import add_config_args, add_param_args, config_from_args, params_from_args
-from wta_jax.train_config import _f
+from wta_jax.config import _f, add_config_args, add_param_args, config_from_args, params_from_args
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,8 +7,9 @@ import json
 import sys
 
 from wta_jax.assign import AssignConfig
-from wta_jax.cli import COMMANDS, _f
-from wta_jax.train_config import TrainConfig
+from wta_jax.cli import COMMANDS
+from wta_jax.config import _f
+from wta_jax.training.config import TrainConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,7 +178,7 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     from wta_jax.env import make_env_data
     from wta_jax.io import load_set, set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.run import train_run
+    from wta_jax.training.driver import train_run
 
     data = training_data([load_set(path) for path in set_paths])
     params = set_params(data)
@@ -288,7 +289,7 @@ def cmd_demo(cfg: DemoConfig, args: argparse.Namespace) -> int:
     from wta_jax.model import scenarios_from_set
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.render import render_scenario
-    from wta_jax.run import train_run
+    from wta_jax.training.driver import train_run
     from wta_jax.solvers import solve
 
     train = load_set(paths["train"])

@@ -24,6 +24,11 @@ from typing import Any, Sequence
 from wta_jax.params import Params
 
 
+def _f(default, help: str = "", choices=None):
+    """A config field with its ``--help`` text (and choices), read by :func:`add_config_args`."""
+    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+
+
 def _base_type(tp: Any) -> tuple[Any, bool]:
     """(scalar type, optional?) of an annotation such as ``int | None``."""
     args = typing.get_args(tp)

@@ -25,9 +25,9 @@ from flax import serialization
 from wta_jax.env import EnvData
 from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
-from wta_jax.networks import NEG_INF
+from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
-from wta_jax.train import TrainConfig
+from wta_jax.agents.gsppo import TrainConfig
 
 # The shipped policy travels inside the package (a byte-identical copy of checkpoints/default/params.msgpack,
 # the default training run's export; a test keeps the two equal), so `wta plan` finds it from any folder.

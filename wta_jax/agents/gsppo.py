@@ -28,9 +28,9 @@ import optax
 from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation
-from wta_jax.npe import npe
+from wta_jax.agents.npe import npe
 from wta_jax.params import Params
-from wta_jax.train_config import ALGOS, TrainConfig  # noqa: F401  (re-exported)
+from wta_jax.training.config import TrainConfig
 
 class Transition(NamedTuple):
     obs: Observation

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from wta_jax.env import Observation
-from wta_jax.init import orthogonal
+from wta_jax.agents.init import orthogonal
 
 GROUPS = ("encoder", "policy", "value")
 NEG_INF = -1e9

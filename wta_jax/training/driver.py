@@ -1,7 +1,7 @@
 """The training driver behind ``wta train``: seeds vmapped, the env batch sharded over devices, chunks of the
 jitted update scan with progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export.
 
-The compiled program is :func:`wta_jax.train.make_parts`' update, scanned ``chunk`` updates at a time (the
+The compiled program is :func:`wta_jax.agents.gsppo.make_parts`' update, scanned ``chunk`` updates at a time (the
 whole training when ``chunk >= updates``); between chunks the driver prints progress and checkpoints. Every
 chunk has the same length, so a run resumed from a checkpoint executes exactly the same programs on exactly
 the same state as an uninterrupted one.
@@ -26,7 +26,7 @@ from wta_jax.env import EnvData
 from wta_jax.io import atomic_write_text
 from wta_jax.params import Params
 from wta_jax.plan import export_policy
-from wta_jax.train import RunnerState, TrainConfig, make_parts
+from wta_jax.agents.gsppo import RunnerState, TrainConfig, make_parts
 
 METRIC_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share",
                   "entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef")

@@ -3,12 +3,9 @@ from __future__ import annotations
 
 import dataclasses
 
+from wta_jax.config import _f
+
 ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
-
-
-def _f(default, help: str = "", choices=None):
-    """A config field with its ``--help`` text (and choices), read by :mod:`wta_jax.config`."""
-    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +78,6 @@ class TrainConfig:
         return {"encoder": self.npe_encoder, "policy": self.npe_policy, "value": self.npe_value}
 
     def network(self):
-        from wta_jax.networks import ActorCritic
+        from wta_jax.agents.networks import ActorCritic
 
         return ActorCritic(hidden=self.hidden, recurrent=self.recurrent)
