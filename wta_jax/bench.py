@@ -223,6 +223,59 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
     return out
 
 
+def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repeats: int = 2) -> dict:
+    """Every training algorithm at each batch size: env steps per second of its whole jitted update (rollout,
+    buffer, gradient steps; off-policy ones past their warm-up), gradient steps per env step, the first chunk's
+    extra time (compiling, mostly) and the process's peak memory so far (it only grows: read each row as
+    "at most")."""
+    d = _bench_set("s1", 100, seed)  # before JAX starts (forked workers)
+    import dataclasses
+
+    import jax
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.training.config import ReplayConfig, config_class
+    from wta_jax.training.driver import Trainer
+
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    n_units = int(data.scen.unit_type.shape[1])
+    out = {"device": str(jax.devices()[0]), "runs": []}
+    for algo in algos:
+        for e in env_counts:
+            cls = config_class(algo)
+            cfg = cls(algo=algo, num_envs=e, updates=updates)
+            off = isinstance(cfg, ReplayConfig)
+            if off:
+                cfg = dataclasses.replace(cfg, learning_starts=0)
+            trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
+            t0 = time.perf_counter()
+            runner, m = trainer.run_chunk(trainer.init())
+            jax.block_until_ready(m)
+            first = time.perf_counter() - t0
+            times = []
+            for _ in range(repeats):
+                t1 = time.perf_counter()
+                runner, m = trainer.run_chunk(runner)
+                jax.block_until_ready(m)
+                times.append(time.perf_counter() - t1)
+            sec = min(times)
+            per_update = cfg.env_steps_per_update(n_units)
+            grads = cfg.grad_steps if off else cfg.update_epochs * cfg.num_minibatches
+            row = {"algo": algo, "num_envs": e, "env_steps_per_second": per_update * updates / sec,
+                   "grad_steps_per_env_step": grads / per_update,
+                   "samples_per_grad_step": cfg.batch_size if off else per_update // cfg.num_minibatches,
+                   "first_chunk_extra_seconds": first - sec, "peak_rss_mib": peak_rss_mib()}
+            out["runs"].append(row)
+            print(f"{algo:8s} num_envs {e:5d}: {row['env_steps_per_second']:9,.0f} env steps/s, "
+                  f"{row['grad_steps_per_env_step']:.5f} gradient steps per env step "
+                  f"({row['samples_per_grad_step']} samples each), compile ~{first - sec:5.1f} s, peak memory "
+                  f"{row['peak_rss_mib']:.0f} MiB", flush=True)
+    return out
+
+
 def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
     :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.

@@ -12,7 +12,8 @@ import os
 import sys
 from typing import Callable
 
-from wta_jax.config import _f, add_config_args, add_param_args, config_from_args, params_from_args
+from wta_jax.config import (_f, add_config_args, add_param_args, add_union_config_args, config_from_args,
+                            params_from_args)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
         add_config_args(p, cls)
         for extra in getattr(cls, "extra_configs", ()):
             add_config_args(p, extra)
+        if getattr(cls, "union_configs", ()):
+            add_union_config_args(p, cls.union_configs)
         if with_params:
             add_param_args(p)
     return parser

@@ -9,12 +9,15 @@ import sys
 from wta_jax.assign import AssignConfig
 from wta_jax.cli import COMMANDS
 from wta_jax.config import _f
-from wta_jax.training.config import TrainConfig
+from wta_jax.training.config import CONFIGS, TrainConfig, config_class
 
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
     what: str = _f("prep", "what to measure (train includes plan)", ["prep", "model", "train", "plan"])
+    algo: str = _f("gsppo", "with --what train: gsppo (its full figures, then planning), another algorithm, or "
+                            "all (the seven algorithms at 256 and 1,024 environments)",
+                   ["all", "gsppo", "ppo", "ppo-ehr", "ppo-npe", "rainbow", "sac", "crossq"])
     map: str | None = _f(None, "map for prep (default: the bundled map)")
     count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
     seed: int = _f(12345, "seed of the benchmark's scenarios")
@@ -31,8 +34,12 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
         res = bench.bench_model(cfg.count, cfg.seed)
     elif cfg.what == "plan":
         res = bench.bench_plan(cfg.seed)
-    else:
+    elif cfg.algo == "gsppo":
         res = bench.bench_train(cfg.seed)
+    else:
+        from wta_jax.training.config import ALGOS
+
+        res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
     if cfg.json_out:
         atomic_write_text(cfg.json_out, json.dumps(res, indent=2) + "\n")
     return 0
@@ -120,7 +127,7 @@ class TrainCommand:
     chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
     distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
 
-    extra_configs = (TrainConfig,)  # every TrainConfig field is a --option of `wta train` too
+    union_configs = CONFIGS  # every algorithm's config fields are --options of `wta train` too
 
 
 def training_data(sets: list[dict]) -> dict:
@@ -146,7 +153,13 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
 
     from wta_jax.config import config_from_args
 
-    train_cfg = config_from_args(TrainConfig, args)
+    algo = getattr(args, "algo", "gsppo")
+    cls = config_class(algo)
+    own = {f.name for f in dataclasses.fields(cls)}
+    foreign = sorted({f.name for c in CONFIGS for f in dataclasses.fields(c)} - own & set(vars(args)))
+    if foreign:
+        raise ValueError(f"--algo {algo} has no option {', '.join('--' + n.replace('_', '-') for n in foreign)}")
+    train_cfg = config_from_args(cls, args)
     set_paths = list(cfg.set)
     record = {}
     if not set_paths:
@@ -187,7 +200,7 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     env_data = make_env_data(scenarios_from_set(data), params)
     summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
                         resume=cfg.resume, record=record)
-    print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps in {summary['seconds']:.0f} s; "
+    print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "
           f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
     return 0
 
@@ -251,7 +264,8 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS["train"] = (TrainCommand, cmd_train, "train GSPPO (or an ablation) on a scenario set", False)
+COMMANDS["train"] = (TrainCommand, cmd_train, "train GSPPO, an ablation or an RL baseline on a scenario set",
+                     False)
 COMMANDS["plan"] = (PlanConfig, cmd_plan, "plan with a trained policy (greedy or sampled)", False)
 
 

@@ -58,6 +58,38 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[s
                                 choices=f.metadata.get("choices"))
 
 
+def add_union_config_args(parser: argparse.ArgumentParser, classes: Sequence[type]) -> None:
+    """The fields of several config classes as one set of options (a field shared by several appears once).
+
+    Options left out of the command line are left out of the namespace (``argparse.SUPPRESS``), so
+    :func:`config_from_args` gives each class its own defaults; the help lists the defaults per class where
+    they differ (by the class's first ``ALGOS`` entry where it has one).
+    """
+    seen: dict[str, list[tuple[type, dataclasses.Field]]] = {}
+    for cls in classes:
+        for f in dataclasses.fields(cls):
+            seen.setdefault(f.name, []).append((cls, f))
+    for name, owners in seen.items():
+        cls, f = owners[0]
+        tp, _ = _base_type(typing.get_type_hints(cls)[name])
+        label = lambda c: getattr(c, "ALGOS", (c.__name__,))[0]  # noqa: E731
+        defaults = {label(c): g.default for c, g in owners}
+        if len(set(map(repr, defaults.values()))) == 1 or name == "algo":
+            dflt = f"default: {f.default}"
+        else:
+            dflt = "defaults: " + ", ".join(f"{k} {v}" for k, v in defaults.items())
+        users = "" if len(owners) == len(classes) else " [" + ", ".join(defaults) + " only]"
+        helptext = (f.metadata.get("help", "") + f"{users} ({dflt})").replace("%", "%%")
+        opt = "--" + name.replace("_", "-")
+        kw = dict(dest=name, default=argparse.SUPPRESS, help=helptext)
+        if tp is bool:
+            parser.add_argument(opt, action=argparse.BooleanOptionalAction, **kw)
+        elif typing.get_origin(tp) is tuple:
+            parser.add_argument(opt, type=typing.get_args(tp)[0], nargs="+", **kw)
+        else:
+            parser.add_argument(opt, type=tp, choices=f.metadata.get("choices"), **kw)
+
+
 def config_from_args(cls: type, args: argparse.Namespace, **override: Any) -> Any:
     kwargs = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if hasattr(args, f.name)}
     for k, v in kwargs.items():

@@ -27,7 +27,7 @@ from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
-from wta_jax.agents.gsppo import TrainConfig
+from wta_jax.training.config import CommonConfig, config_class
 
 # The shipped policy travels inside the package (a byte-identical copy of checkpoints/default/params.msgpack,
 # the default training run's export; a test keeps the two equal), so `wta plan` finds it from any folder.
@@ -39,7 +39,7 @@ PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
 
 @dataclasses.dataclass(frozen=True)
 class Policy:
-    config: TrainConfig
+    config: CommonConfig  # the training config of its algorithm (its network() decodes)
     params: Any  # the network's parameter tree
 
     @property
@@ -47,7 +47,7 @@ class Policy:
         return self.config.network()
 
 
-def export_policy(path: str, config: TrainConfig, params: Any, extra: dict | None = None) -> None:
+def export_policy(path: str, config: CommonConfig, params: Any, extra: dict | None = None) -> None:
     """Write ``params.msgpack``: parameters, training config and provenance, readable without training code."""
     blob = {"format": FORMAT, "train_config": json.dumps(dataclasses.asdict(config)),
             "extra": json.dumps(extra or {}), "params": serialization.to_state_dict(jax.device_get(params))}
@@ -69,7 +69,11 @@ def load_policy(path: str | None = None) -> Policy:
                            f"another observation; retrain it with this version ({FORMAT})")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    cfg = TrainConfig(**json.loads(blob["train_config"]))  # v3 files carry every field
+    fields = json.loads(blob["train_config"])  # v3 files carry every field of their algorithm's config
+    try:
+        cfg = config_class(fields.get("algo", "gsppo"))(**fields)
+    except (TypeError, ValueError) as exc:
+        raise WtaFileError(f"{path}: its training config does not fit this wta-jax: {exc}") from exc
     return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
 
 
@@ -110,7 +114,7 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
                    greedy: bool, temperature: float = 1.0, sampling: str = "target",
                    guard: bool = False) -> tuple[chex.Array, chex.Array]:
     """Episodes on scenarios ``index [B]`` with the policy in its own environment (the one it was trained in,
-    :meth:`TrainConfig.policy_env` of the model constants ``p``): ``target, path [B, N]``.
+    :meth:`CommonConfig.policy_env` of the model constants ``p``): ``target, path [B, N]``.
 
     Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`. ``guard`` drops
     the actions after which the plan can no longer be feasible (:meth:`AssignmentEnv.guarded_mask`) from the
@@ -138,7 +142,7 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 5))
-def greedy_batch(policy_cfg: TrainConfig, p: Params, params, data: EnvData, index, guard: bool):
+def greedy_batch(policy_cfg: CommonConfig, p: Params, params, data: EnvData, index, guard: bool):
     """Greedy plans ``target, path [B, N]`` of scenarios ``index [B]`` and whether each is feasible ``[B]``;
     ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan)."""
     t, q = rollout_policy(Policy(policy_cfg, params), p, data, index, jax.random.PRNGKey(0), greedy=True,
@@ -230,7 +234,7 @@ def _rollouts_in_order(policy: Policy, p: Params, data: EnvData, index, perm, ke
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 4, 9, 10, 11))
-def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, samples: int, index, key,
+def _best_of_samples(policy_cfg: CommonConfig, p: Params, params, data: EnvData, samples: int, index, key,
                      target, path, temperature: float, sampling: str, orders: str | None = None):
     """The best (feasible first, then lowest ``J``) of the plans ``target, path [B, N]`` and ``samples``
     rollouts drawn per scenario (each in a random unit order where ``orders`` is given); the given plan wins
@@ -244,7 +248,7 @@ def _best_of_samples(policy_cfg: TrainConfig, p: Params, params, data: EnvData, 
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 4, 6))
-def _best_of_starts(policy_cfg: TrainConfig, p: Params, params, data: EnvData, starts: int, index, orders: str,
+def _best_of_starts(policy_cfg: CommonConfig, p: Params, params, data: EnvData, starts: int, index, orders: str,
                     key, target, path):
     """Multi-start: the best of the plans ``target, path [B, N]`` and greedy plans in ``starts - 1`` other
     unit orders per scenario (:func:`unit_orders`); the given plan wins ties."""
@@ -347,6 +351,9 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                          f"{starts}, {samples}, {polish_steps}, {polish_chains}")
     if polish_seconds is not None and not polish_seconds > 0:
         raise ValueError(f"the polish time must be positive, not {polish_seconds}")
+    if samples and not policy.config.stochastic:
+        raise ValueError(f"a {policy.config.algo} network has no stochastic policy to sample from (its greedy "
+                         f"plan takes the best legal action by Q); plan it greedily, with --starts for more plans")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
     batch = max(1, batch // max(samples + starts - 1, 1))

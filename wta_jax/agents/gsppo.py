@@ -32,6 +32,10 @@ from wta_jax.agents.npe import npe
 from wta_jax.params import Params
 from wta_jax.training.config import TrainConfig
 
+METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef")
+CURVES = ("mean_final_J", "feasible_share", "entropy", "value_loss")
+
+
 class Transition(NamedTuple):
     obs: Observation
     h: chex.Array  # [E, H] EHR state before this observation was consumed

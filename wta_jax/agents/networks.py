@@ -1,4 +1,5 @@
-"""The actor-critic: option encoder, GRU memory (the paper's EHR), shared option scorer, critic.
+"""The networks: option encoder, GRU memory (the paper's EHR), shared option scorer, GSPPO's actor-critic, and
+the feed-forward actor and option critic the soft actor-critics share (with batch renormalisation for CrossQ).
 
 One network serves every family: it scores each option (target, path) from that option's features, its
 target's group state and the recurrent context, plus one reserve logit, so it does not depend on ``N``, ``K``
@@ -134,11 +135,7 @@ class ActorCritic(nn.Module):
 
     def head(self, emb: Embedding, ctx: chex.Array, obs: Observation) -> tuple[chex.Array, chex.Array]:
         """``(embedding, context [..., H], obs) -> (logits [..., 1 + K L], value [...])``, masked logits."""
-        k, l = emb.options.shape[-3], emb.options.shape[-2]
-        option_logit, reserve_logit = self.policy(emb.unit, emb.targets, emb.options, ctx, obs.reserve)
-        logits = jnp.concatenate([reserve_logit[..., None],
-                                  option_logit.reshape(option_logit.shape[:-2] + (k * l,))], axis=-1)
-        logits = jnp.where(obs.action_mask, logits, NEG_INF)
+        logits = option_logits(self.policy, emb, ctx, obs)
         # The return to go is J_now - J_final: the critic predicts the final cost.
         final_J = self.value(jnp.concatenate([ctx, emb.unit], -1))[..., 0]
         return logits, obs.J_now - final_J
@@ -164,6 +161,122 @@ class Policy(nn.Module):
         score = nn.Dense(1, kernel_init=orthogonal(0.01), name="option_out")(nn.relu(x))[..., 0]
         res = MLP((H, 1), final_scale=0.01, name="reserve_scorer")(jnp.concatenate([unit, ctx, reserve], -1))[..., 0]
         return score, res  # [..., K, L], [...]
+
+
+def option_logits(policy: "Policy", emb: Embedding, ctx: chex.Array, obs: Observation) -> chex.Array:
+    """Masked logits ``[..., 1 + K L]`` (reserve first) of the shared option scorer."""
+    k, l = emb.options.shape[-3], emb.options.shape[-2]
+    option_logit, reserve_logit = policy(emb.unit, emb.targets, emb.options, ctx, obs.reserve)
+    logits = jnp.concatenate([reserve_logit[..., None],
+                              option_logit.reshape(option_logit.shape[:-2] + (k * l,))], axis=-1)
+    return jnp.where(obs.action_mask, logits, NEG_INF)
+
+
+def feed_forward_context(encoder: Encoder, emb: Embedding) -> chex.Array:
+    """The memory-free context ``[..., H]`` of a feed-forward encoder, any leading shape."""
+    return encoder.memory(jnp.zeros(emb.x.shape), emb.x, jnp.zeros(emb.x.shape[:-1], bool))[1]
+
+
+class Actor(nn.Module):
+    """A feed-forward policy (SAC's and CrossQ's actor): the option encoder and GSPPO's option scorer, no
+    critic. :meth:`__call__` has the decoding signature ``(h, obs, reset) -> (h, logits, value)`` (value 0)."""
+
+    hidden: int = 32
+
+    def setup(self):
+        self.encoder = Encoder(self.hidden, recurrent=False)
+        self.policy = Policy(self.hidden)
+
+    def initial_carry(self, batch: int) -> chex.Array:
+        return jnp.zeros((batch, self.hidden))
+
+    def logits(self, obs: Observation) -> chex.Array:
+        """Masked logits ``[..., 1 + K L]``."""
+        emb = self.encoder.embed(obs)
+        return option_logits(self.policy, emb, feed_forward_context(self.encoder, emb), obs)
+
+    def __call__(self, h: chex.Array, obs: Observation, reset: chex.Array):
+        logits = self.logits(obs)
+        return h, logits, jnp.zeros(logits.shape[:-1])
+
+
+class BatchRenorm(nn.Module):
+    """Batch renormalisation (Ioffe 2017) over every axis but the last, with an optional mask of the entries
+    that count (``mask [...]``, the shape of ``x`` less its last axis).
+
+    Training mode normalises by the batch's statistics, corrected towards the running ones by
+    ``r = clip(sigma_B / sigma, 1/r_max, r_max)`` and ``d = clip((mu_B - mu) / sigma, -d_max, d_max)`` (both
+    held fixed in the gradient), and updates the running statistics with ``momentum``; for its first
+    ``warmup`` training calls ``r = 1, d = 0`` (plain batch normalisation). Inference mode uses the running
+    statistics. Statistics live in the ``batch_stats`` collection."""
+
+    momentum: float = 0.99
+    r_max: float = 3.0
+    d_max: float = 5.0
+    warmup: int = 0
+    eps: float = 1e-3
+
+    @nn.compact
+    def __call__(self, x: chex.Array, mask: chex.Array | None = None, train: bool = False) -> chex.Array:
+        f = x.shape[-1]
+        mean = self.variable("batch_stats", "mean", lambda: jnp.zeros((f,), jnp.float32))
+        var = self.variable("batch_stats", "var", lambda: jnp.ones((f,), jnp.float32))
+        steps = self.variable("batch_stats", "steps", lambda: jnp.zeros((), jnp.int32))
+        scale = self.param("scale", nn.initializers.ones, (f,))
+        bias = self.param("bias", nn.initializers.zeros, (f,))
+        if not train:
+            return (x - mean.value) / jnp.sqrt(var.value + self.eps) * scale + bias
+        w = jnp.ones(x.shape[:-1], x.dtype) if mask is None else mask.astype(x.dtype)
+        w = jnp.broadcast_to(w, x.shape[:-1])[..., None]
+        axes = tuple(range(x.ndim - 1))
+        n = jnp.maximum(w.sum(axes), 1.0)
+        mu = jnp.sum(w * x, axes) / n
+        sigma2 = jnp.sum(w * (x - mu) ** 2, axes) / n
+        std_b, std_r = jnp.sqrt(sigma2 + self.eps), jnp.sqrt(var.value + self.eps)
+        warm = steps.value < self.warmup
+        r = jax.lax.stop_gradient(jnp.where(warm, 1.0, jnp.clip(std_b / std_r, 1.0 / self.r_max, self.r_max)))
+        d = jax.lax.stop_gradient(jnp.where(warm, 0.0, jnp.clip((mu - mean.value) / std_r, -self.d_max,
+                                                                  self.d_max)))
+        if not self.is_initializing():
+            m = self.momentum
+            mean.value = m * mean.value + (1 - m) * jax.lax.stop_gradient(mu)
+            var.value = m * var.value + (1 - m) * jax.lax.stop_gradient(sigma2)
+            steps.value = steps.value + 1
+        return ((x - mu) / std_b * r + d) * scale + bias
+
+
+class OptionQ(nn.Module):
+    """A critic over the options (SAC's and CrossQ's): ``obs -> Q [..., 1 + K L]``, predicting the final cost
+    per action, ``Q = J_now - f(s, a)`` (unmasked; callers mask). ``norm``: :class:`BatchRenorm` before each
+    hidden activation of the head (CrossQ), statistics over the legal options for the option layer."""
+
+    hidden: int = 64
+    norm: bool = False
+    brn_warmup: int = 0
+    brn_momentum: float = 0.99
+
+    @nn.compact
+    def __call__(self, obs: Observation, train: bool = False) -> chex.Array:
+        H = self.hidden
+        dense = lambda name, bias=True: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
+                                                 kernel_init=orthogonal(jnp.sqrt(2.0)))
+
+        def act(x, name, mask=None):
+            if self.norm:
+                x = BatchRenorm(momentum=self.brn_momentum, warmup=self.brn_warmup, name=name)(x, mask, train)
+            return nn.relu(x)
+
+        emb = Encoder(H, recurrent=False, name="encoder").embed(obs)
+        ctx = act(dense("context")(emb.x), "context_norm")
+        k, l = emb.options.shape[-3], emb.options.shape[-2]
+        opt_mask = obs.action_mask[..., 1:].reshape(obs.action_mask.shape[:-1] + (k, l))
+        x = emb.options + dense("target_in")(emb.targets)[..., None, :] + dense("context_in", False)(ctx)[
+            ..., None, None, :]
+        f_opt = nn.Dense(1, name="option_out")(act(x, "option_norm", opt_mask))[..., 0]  # [..., K, L]
+        res = act(dense("reserve_in")(jnp.concatenate([emb.unit, ctx, obs.reserve], -1)), "reserve_norm")
+        f_res = nn.Dense(1, name="reserve_out")(res)[..., 0]
+        f = jnp.concatenate([f_res[..., None], f_opt.reshape(f_opt.shape[:-2] + (k * l,))], -1)
+        return obs.J_now[..., None] - f
 
 
 def param_groups(params) -> dict:

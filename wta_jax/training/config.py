@@ -1,35 +1,38 @@
-"""The training configuration (a frozen dataclass; no JAX import, so the command line can read it cheaply)."""
+"""The training configurations: one frozen dataclass per algorithm family, sharing :class:`CommonConfig`.
+
+No JAX import, so the command line can read them cheaply. ``wta train`` offers the union of their fields;
+each run takes the class of its ``--algo`` (:func:`config_class`) and its defaults.
+
+* :class:`TrainConfig` -- GSPPO and its ablations (``gsppo``, ``ppo``, ``ppo-ehr``, ``ppo-npe``);
+* :class:`RainbowConfig`, :class:`SACConfig`, :class:`CrossQConfig` -- the off-policy baselines, sharing
+  :class:`ReplayConfig` (buffer, minibatches, learning rate) and, for the two soft actor-critics,
+  :class:`SoftConfig`.
+"""
 from __future__ import annotations
 
 import dataclasses
 
 from wta_jax.config import _f
 
-ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
+ON_POLICY = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
+OFF_POLICY = ("rainbow", "sac", "crossq")
+ALGOS = ON_POLICY + OFF_POLICY
+ALGO_HELP = ("gsppo | ppo | ppo-ehr | ppo-npe (on-policy, wta_jax.agents.gsppo) | rainbow | sac | crossq "
+             "(off-policy, feed-forward); each has its own defaults, listed per option")
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    algo: str = _f("gsppo", "gsppo | ppo | ppo-ehr | ppo-npe", list(ALGOS))
+class CommonConfig:
+    """What every algorithm shares: the problem it learns (the policy's own environment) and the budget."""
+
+    algo: str = _f("gsppo", ALGO_HELP, list(ALGOS))
     num_envs: int = _f(512, "environments stepped in parallel")
-    num_steps: int = _f(28, "rollout length per update (steps per environment)")
-    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)")
-    updates: int = _f(300, "PPO updates")
-    update_epochs: int = _f(4, "PPO epochs per update")
-    num_minibatches: int = _f(4, "minibatches per epoch")
+    updates: int = _f(300, "updates (each: a rollout, then the algorithm's gradient steps)")
+    env_steps: int = _f(0, "total environment steps per seed; > 0 sets --updates to reach at least this "
+                           "many (rounded up to whole chunks)")
     gamma: float = _f(1.0, "discount (1: the return is minus the environment's final cost, up to a constant)")
-    gae_lambda: float = _f(0.95, "GAE lambda")
-    clip_eps: float = _f(0.2, "PPO clip")
-    vf_coef: float = _f(0.5, "value-loss weight")
-    ent_start: float = _f(0.02, "entropy bonus at the first update")
-    ent_end: float = _f(0.001, "entropy bonus at the last update")
-    lr_start: float = _f(1e-3, "learning rate at the first update")
-    lr_end: float = _f(1e-4, "learning rate at the last update")
     max_grad_norm: float = _f(0.5, "gradient clipping")
     hidden: int = _f(32, "width of every layer and of the GRU")
-    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
-    npe_policy: float = _f(1e-3, "NPE beta of the policy head")
-    npe_value: float = _f(1e-3, "NPE beta of the value head")
     train_lam: float = _f(0.0, "violation weight lam in the policy's own environment (training reward and "
                                  "planning observations); 0: the set's lam. Every reported J uses the set's "
                                  "lam, and a feasible plan's J does not depend on it")
@@ -38,13 +41,12 @@ class TrainConfig:
                                  "100-update runs: kappa 0 / 0.5 / 1 gave greedy 97.3 / 99.2 / 99.2 % feasible "
                                  "at 3.97 / 4.08 / 4.71 % mean gap")
 
+    ALGOS = ALGOS
+
     def __post_init__(self):
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose one of {', '.join(ALGOS)}")
-        if self.num_steps % self.seq_len:
-            raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
-        if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
-            raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+        if self.algo not in type(self).ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r} for {type(self).__name__}; choose one of "
+                             f"{', '.join(type(self).ALGOS)}")
 
     def policy_env(self, params, data):
         """The policy's own environment on ``data``: :meth:`policy_params` and the cover penalty."""
@@ -64,6 +66,46 @@ class TrainConfig:
         return dataclasses.replace(params, lam=float(self.train_lam))
 
     @property
+    def stochastic(self) -> bool:
+        """Whether the exported network is a stochastic policy (``wta plan --samples`` draws from it)."""
+        return True
+
+    def env_steps_per_update(self, n_units: int) -> int:
+        raise NotImplementedError
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig(CommonConfig):
+    """GSPPO and its ablations: PPO with the EHR (GRU) and NPE."""
+
+    num_steps: int = _f(28, "rollout length per update (steps per environment)")
+    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)")
+    update_epochs: int = _f(4, "PPO epochs per update")
+    num_minibatches: int = _f(4, "minibatches per epoch")
+    gae_lambda: float = _f(0.95, "GAE lambda")
+    clip_eps: float = _f(0.2, "PPO clip")
+    vf_coef: float = _f(0.5, "value-loss weight")
+    ent_start: float = _f(0.02, "entropy bonus at the first update")
+    ent_end: float = _f(0.001, "entropy bonus at the last update")
+    lr_start: float = _f(1e-3, "learning rate at the first update")
+    lr_end: float = _f(1e-4, "learning rate at the last update")
+    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
+    npe_policy: float = _f(1e-3, "NPE beta of the policy head")
+    npe_value: float = _f(1e-3, "NPE beta of the value head")
+
+    ALGOS = ON_POLICY
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.num_steps % self.seq_len:
+            raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
+        if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
+            raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+
+    def env_steps_per_update(self, n_units: int) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
     def recurrent(self) -> bool:
         return self.algo in ("gsppo", "ppo-ehr")
 
@@ -81,3 +123,108 @@ class TrainConfig:
         from wta_jax.agents.networks import ActorCritic
 
         return ActorCritic(hidden=self.hidden, recurrent=self.recurrent)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig(CommonConfig):
+    """What the off-policy baselines share. One update runs one whole episode in each environment
+    (``num_envs * N`` steps), stores its transitions, then takes ``grad_steps`` gradient steps."""
+
+    num_envs: int = _f(256, "environments, one whole episode each per update")
+    updates: int = _f(2000, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    max_grad_norm: float = _f(10.0, "gradient clipping")
+    lr: float = _f(3e-4, "learning rate (Adam) of every network")
+    buffer_size: int = _f(100_000, "replay buffer capacity (transitions)")
+    batch_size: int = _f(256, "minibatch size")
+    grad_steps: int = _f(4, "gradient steps per update")
+    learning_starts: int = _f(5_000, "environment steps before the first gradient step")
+
+    ALGOS = OFF_POLICY
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.buffer_size < self.batch_size:
+            raise ValueError(f"buffer_size {self.buffer_size} must be at least batch_size {self.batch_size}")
+
+    def env_steps_per_update(self, n_units: int) -> int:
+        return self.num_envs * n_units
+
+
+@dataclasses.dataclass(frozen=True)
+class RainbowConfig(ReplayConfig):
+    """Rainbow DQN (wta_jax.agents.rainbow)."""
+
+    algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
+    lr: float = _f(1e-3, "learning rate (Adam); 60-update runs on s1: 1e-4 had not left the all-reserve plans, "
+                         "1e-3 reached a final J of 4.6 (sigma 0.5) and 2.6 (sigma 0.1)")
+    adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
+    n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
+    num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
+    v_min: float = _f(-2.0, "lowest atom, a final cost of the policy's environment")
+    v_max: float = _f(64.0, "highest atom (costs above count as v_max); the all-reserve plan costs lam z_min K + "
+                            "kappa K: 40 on s1, 60 on s2 with the default constants")
+    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's 0.5 explored too much here)")
+    per_alpha: float = _f(0.5, "priority exponent of the replay")
+    per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1")
+    target_every: int = _f(25, "updates between copies of the online network to the target")
+
+    ALGOS = ("rainbow",)
+
+    @property
+    def stochastic(self) -> bool:
+        return False
+
+    def network(self):
+        from wta_jax.agents.rainbow import RainbowQ
+
+        return RainbowQ(hidden=self.hidden, num_atoms=self.num_atoms, v_min=self.v_min, v_max=self.v_max,
+                        sigma0=self.noisy_sigma)
+
+
+@dataclasses.dataclass(frozen=True)
+class SoftConfig(ReplayConfig):
+    """What discrete SAC and CrossQ share: the actor, the twin critics and the temperature."""
+
+    critic_hidden: int = _f(64, "width of the critics")
+    init_alpha: float = _f(0.01, "initial temperature")
+    target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
+
+    def network(self):
+        from wta_jax.agents.networks import Actor
+
+        return Actor(hidden=self.hidden)
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig(SoftConfig):
+    """Discrete SAC (wta_jax.agents.sac)."""
+
+    algo: str = _f("sac", ALGO_HELP, list(ALGOS))
+    tau: float = _f(0.005, "Polyak step of the target critics")
+
+    ALGOS = ("sac",)
+
+
+@dataclasses.dataclass(frozen=True)
+class CrossQConfig(SoftConfig):
+    """CrossQ adapted to discrete actions (wta_jax.agents.crossq)."""
+
+    algo: str = _f("crossq", ALGO_HELP, list(ALGOS))
+    adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
+    policy_delay: int = _f(3, "critic steps per policy and temperature step")
+    brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
+                                "batch normalisation")
+    brn_momentum: float = _f(0.99, "momentum of the running statistics")
+
+    ALGOS = ("crossq",)
+
+
+CONFIGS = (TrainConfig, RainbowConfig, SACConfig, CrossQConfig)
+
+
+def config_class(algo: str) -> type:
+    """The configuration class of an algorithm."""
+    for cls in CONFIGS:
+        if algo in cls.ALGOS:
+            return cls
+    raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")

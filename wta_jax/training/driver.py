@@ -1,7 +1,7 @@
 """The training driver behind ``wta train``: seeds vmapped, the env batch sharded over devices, chunks of the
 jitted update scan with progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export.
 
-The compiled program is :func:`wta_jax.agents.gsppo.make_parts`' update, scanned ``chunk`` updates at a time (the
+The compiled program is the algorithm's update (``make_parts`` of its module in :mod:`wta_jax.agents`), scanned ``chunk`` updates at a time (the
 whole training when ``chunk >= updates``); between chunks the driver prints progress and checkpoints. Every
 chunk has the same length, so a run resumed from a checkpoint executes exactly the same programs on exactly
 the same state as an uninterrupted one.
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import os
@@ -26,10 +27,27 @@ from wta_jax.env import EnvData
 from wta_jax.io import atomic_write_text
 from wta_jax.params import Params
 from wta_jax.plan import export_policy
-from wta_jax.agents.gsppo import RunnerState, TrainConfig, make_parts
+from wta_jax import agents
+from wta_jax.training.config import CommonConfig
 
-METRIC_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share",
-                  "entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef")
+# The columns of every algorithm's metrics.csv; each algorithm adds its own (its module's METRICS).
+BASE_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share")
+INT_COLUMNS = ("seed", "update", "env_steps", "episodes")
+# The runner fields that hold one entry per environment (sharded over devices); the rest is replicated.
+ENV_FIELDS = {"env_state", "obs", "h", "last_done", "ep_return"}
+
+
+def metric_columns(cfg: CommonConfig) -> tuple[str, ...]:
+    return BASE_COLUMNS + tuple(agents.get(cfg.algo).METRICS)
+
+
+def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> CommonConfig:
+    """``cfg`` with ``updates`` set from ``env_steps`` (when > 0): the fewest whole chunks of updates that
+    reach at least ``env_steps`` environment steps per seed."""
+    if cfg.env_steps <= 0:
+        return cfg
+    per_chunk = cfg.env_steps_per_update(n_units) * chunk
+    return dataclasses.replace(cfg, updates=chunk * max(1, -(-cfg.env_steps // per_chunk)))
 
 
 def versions() -> dict[str, str]:
@@ -46,7 +64,7 @@ def versions() -> dict[str, str]:
             "numpy": np.__version__, "devices": [str(d) for d in jax.devices()]}
 
 
-def shard_runner(runner: RunnerState, seeds_axis: bool) -> RunnerState:
+def shard_runner(runner, seeds_axis: bool):
     """Put the environment batch of a runner state across all devices (params and keys replicated)."""
     devices = np.asarray(jax.devices())
     if devices.size == 1:
@@ -58,34 +76,39 @@ def shard_runner(runner: RunnerState, seeds_axis: bool) -> RunnerState:
         spec = PartitionSpec(*lead, "env") if batched else PartitionSpec()
         return jax.device_put(x, NamedSharding(mesh, spec))
 
-    env_part = {"env_state", "obs", "h", "last_done", "ep_return"}
     fields = {f.name: getattr(runner, f.name) for f in dataclasses.fields(runner)}
-    out = {k: jax.tree_util.tree_map(lambda x, b=(k in env_part): put(x, b), v) for k, v in fields.items()}
-    return RunnerState(**out)
+    out = {k: jax.tree_util.tree_map(lambda x, b=(k in ENV_FIELDS): put(x, b), v) for k, v in fields.items()}
+    return type(runner)(**out)
+
+
+@functools.lru_cache(maxsize=8)
+def programs(cfg: CommonConfig, params_model: Params, chunk: int):
+    """The jitted ``init`` and ``chunk`` programs of a config (vmapped over seeds), made once per process:
+    an interrupted run resumed in the same process, or a sweep that repeats a config, compiles nothing anew."""
+    init, update = agents.get(cfg.algo).make_parts(cfg, params_model)
+
+    def run_chunk(runner, data):
+        return jax.lax.scan(lambda r, _: update(r, data), runner, None, chunk)
+
+    return jax.jit(jax.vmap(init, (0, None))), jax.jit(jax.vmap(run_chunk, (0, None)))
 
 
 class Trainer:
     """Train ``seeds`` independent runs of one config on one set, in one compiled program."""
 
-    def __init__(self, cfg: TrainConfig, params_model: Params, data: EnvData, seeds: int = 1, seed: int = 0,
+    def __init__(self, cfg: CommonConfig, params_model: Params, data: EnvData, seeds: int = 1, seed: int = 0,
                  chunk: int = 10):
         if cfg.num_envs % len(jax.devices()):
             raise ValueError(f"num_envs {cfg.num_envs} must be a multiple of the {len(jax.devices())} devices")
         self.cfg, self.p, self.data, self.seeds, self.seed = cfg, params_model, data, seeds, seed
         self.chunk = max(1, min(chunk, cfg.updates))
-        init, update = make_parts(cfg, params_model)
+        self._init, self._chunk = programs(cfg, params_model, self.chunk)
 
-        def run_chunk(runner, data):
-            return jax.lax.scan(lambda r, _: update(r, data), runner, None, self.chunk)
-
-        self._init = jax.jit(jax.vmap(init, (0, None)))
-        self._chunk = jax.jit(jax.vmap(run_chunk, (0, None)))
-
-    def init(self) -> RunnerState:
+    def init(self):
         keys = jax.random.split(jax.random.PRNGKey(self.seed), self.seeds)
         return shard_runner(self._init(keys, self.data), seeds_axis=True)
 
-    def run_chunk(self, runner: RunnerState) -> tuple[RunnerState, dict]:
+    def run_chunk(self, runner) -> tuple[object, dict]:
         return self._chunk(runner, self.data)
 
 
@@ -96,7 +119,7 @@ def _ckpt_manager(folder: str):
     return ocp.CheckpointManager(os.path.abspath(folder), options=ocp.CheckpointManagerOptions(max_to_keep=2))
 
 
-def save_checkpoint(folder: str, step: int, runner: RunnerState) -> None:
+def save_checkpoint(folder: str, step: int, runner) -> None:
     import orbax.checkpoint as ocp
 
     leaves = jax.tree_util.tree_leaves(runner)
@@ -115,7 +138,7 @@ def latest_checkpoint(folder: str) -> int | None:
     return step
 
 
-def restore_checkpoint(folder: str, step: int, like: RunnerState) -> RunnerState:
+def restore_checkpoint(folder: str, step: int, like):
     import orbax.checkpoint as ocp
 
     leaves, treedef = jax.tree_util.tree_flatten(like)
@@ -131,19 +154,19 @@ def restore_checkpoint(folder: str, step: int, like: RunnerState) -> RunnerState
 
 
 # --------------------------------------------------------------------------------------------- the run
-def _rows(metrics: dict, seeds: int) -> list[dict]:
+def _rows(metrics: dict, seeds: int, columns: tuple[str, ...]) -> list[dict]:
     m = {k: np.asarray(v) for k, v in metrics.items()}  # [seeds, chunk]
     out = []
     for u in range(m["update"].shape[1]):
         for s in range(seeds):
-            out.append({"seed": s, **{k: (int(m[k][s, u]) if k in ("update", "env_steps", "episodes")
-                                          else float(m[k][s, u])) for k in METRIC_COLUMNS if k != "seed"}})
+            out.append({"seed": s, **{k: (int(m[k][s, u]) if k in INT_COLUMNS else float(m[k][s, u]))
+                                      for k in columns if k != "seed"}})
     return out
 
 
-def _write_csv(path: str, rows: list[dict]) -> None:
+def _write_csv(path: str, rows: list[dict], columns: tuple[str, ...]) -> None:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(METRIC_COLUMNS))
+    w = csv.DictWriter(buf, fieldnames=list(columns))
     w.writeheader()
     w.writerows(rows)
     atomic_write_text(path, buf.getvalue())
@@ -151,18 +174,21 @@ def _write_csv(path: str, rows: list[dict]) -> None:
 
 def _read_csv(path: str) -> list[dict]:
     with open(path, encoding="utf-8") as fh:
-        return [{k: (int(v) if k in ("seed", "update", "env_steps", "episodes") else float(v)) for k, v in r.items()}
+        return [{k: (int(v) if k in INT_COLUMNS else float(v)) for k, v in r.items()}
                 for r in csv.DictReader(fh)]
 
 
-def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, seeds: int = 1, seed: int = 0,
+def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, seeds: int = 1, seed: int = 0,
               chunk: int = 10, resume: bool = False, record: dict | None = None, stream=sys.stderr,
               max_chunks: int | None = None) -> dict:
     """Train, checkpoint every ``chunk`` updates, and leave the run's files in ``out``. Returns a summary.
 
     ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
     """
+    n_units = data.scen.unit_type.shape[1]
+    cfg = resolve_updates(cfg, n_units, max(1, min(chunk, cfg.updates)))
     trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
+    columns = metric_columns(cfg)
     if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
         raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
     os.makedirs(out, exist_ok=True)
@@ -187,7 +213,7 @@ def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, s
         rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
         print(f"resumed {out} at update {step}", file=stream)
     atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
-    steps_per_update = cfg.num_steps * cfg.num_envs * seeds
+    steps_per_update = cfg.env_steps_per_update(n_units) * seeds
     t_start = time.perf_counter()
     t_compile = None
     chunks_run = 0
@@ -202,22 +228,23 @@ def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, s
             t_compile = dt
         done_updates += trainer.chunk
         chunks_run += 1
-        new = _rows(metrics, seeds)
+        new = _rows(metrics, seeds, columns)
         rows.extend(new)
         save_checkpoint(ckpt, done_updates, runner)
-        _write_csv(os.path.join(out, "metrics.csv"), rows)
+        _write_csv(os.path.join(out, "metrics.csv"), rows, columns)
         last = [r for r in new if r["update"] == done_updates]
         rate = steps_per_update * trainer.chunk / dt
         left = (cfg.updates - done_updates) / trainer.chunk * dt
         print(f"update {done_updates}/{cfg.updates} | {rate:,.0f} env steps/s | mean return "
               f"{np.mean([r['mean_return'] for r in last]):.4f} | final J {np.mean([r['mean_final_J'] for r in last]):.4f}"
-              f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%} | entropy "
-              f"{np.mean([r['entropy'] for r in last]):.3f} | ETA {left / 60:.1f} min", file=stream, flush=True)
+              f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%} | {columns[len(BASE_COLUMNS)]} "
+              f"{np.mean([r[columns[len(BASE_COLUMNS)]] for r in last]):.3g} | ETA {left / 60:.1f} min", file=stream,
+              flush=True)
     from wta_jax.render import render_curves
 
     seed0 = [r for r in rows if r["seed"] == 0]
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
-                  keys=("mean_final_J", "feasible_share", "entropy", "value_loss"),
+                  keys=tuple(agents.get(cfg.algo).CURVES),
                   title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
     # Export every seed; params.msgpack is the seed with the lowest final J over the last tenth of the updates.
     tail = max(1, cfg.updates // 10)
@@ -230,7 +257,7 @@ def train_run(cfg: TrainConfig, params_model: Params, data: EnvData, out: str, s
         export_policy(os.path.join(out, f"params_seed{s}.msgpack"), cfg, params_s, extra)
         if s == best:
             export_policy(os.path.join(out, "params.msgpack"), cfg, params_s, extra)
-    summary = {"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update),
+    summary = {"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update // seeds),
                "seconds": time.perf_counter() - t_start, "first_chunk_seconds": t_compile, "best_seed": best,
                "final_J_last_tenth": score}
     meta["summary"] = summary

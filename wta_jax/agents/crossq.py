@@ -1,0 +1,160 @@
+"""CrossQ (Bhatt et al. 2024) adapted to discrete actions, as one jitted scan over updates.
+
+CrossQ is SAC without target networks: the critics carry batch renormalisation, and the current and next
+observations pass through them **in one joint batch**, so the normalisation statistics are those of both
+distributions and the bootstrap ``Q(s', .)`` is computed by the same (training-mode) network as ``Q(s, a)``,
+then held fixed (``stop_gradient``). One update is :mod:`wta_jax.agents.sac`'s with these changes:
+
+* critics: :class:`~wta_jax.agents.networks.OptionQ` with :class:`~wta_jax.agents.networks.BatchRenorm`
+  before each hidden activation of the head, wider (``critic_hidden``); no target critics, no Polyak step;
+* the policy and the temperature are updated every ``policy_delay`` critic steps, reading the critics
+  normalised by the minibatch's own statistics. The authors read them in inference mode; here the running
+  statistics (momentum 0.99) lag the critics for the first few hundred steps, most of a short run (a tiny
+  fixed-seed run, policy delay 1: final J 5.2 with inference mode, 4.0 with this);
+* Adam with ``beta1 = adam_b1`` (0.5, the authors' choice) for every network;
+* batch renormalisation behaves as batch normalisation for its first ``brn_warmup`` share of the run's
+  critic steps (the authors use 100k steps, more than a whole short run has), then renormalises with
+  ``r_max = 3``, ``d_max = 5``.
+
+What the discrete adaptation changed (nobody publishes one): the soft target is SAC-discrete's expectation
+over the next state's legal actions instead of one sampled next action; the normalised layers are those of
+the option-scoring head (the encoder's option embeddings feed one hidden layer per option, normalised over
+the legal options of the joint batch -- masked statistics, so illegal and padded options do not move them --
+and the reserve and context layers over the batch rows); the target entropy is SAC-discrete's per-state
+``target_entropy * log |A(s)|``.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from wta_jax.agents.networks import OptionQ
+from wta_jax.agents.replay import (buffer_size, collect_episodes, episode_metrics, example_transition, gate, strong,
+                                   make_buffer, masked_entropy, masked_log_softmax, observe)
+from wta_jax.agents.sac import actor_loss, make_act, soft_target, soft_value, target_entropy, temperature_loss
+from wta_jax.env import EnvData, Observation
+from wta_jax.params import Params
+
+METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "target_entropy", "q_mean", "buffer_items")
+CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
+
+
+@struct.dataclass
+class RunnerState:
+    params: Any  # the actor (exported)
+    critic: Any  # twin critics' params and batch statistics, leading axis 2
+    log_alpha: chex.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+    buffer: Any
+    key: chex.PRNGKey
+    update: chex.Array
+
+
+def joint(a: Observation, b: Observation) -> Observation:
+    """The current and next observations as one batch ``[2B, ...]``."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y], 0), a, b)
+
+
+def make_parts(cfg, params_model: Params):
+    actor = cfg.network()
+    warmup = int(cfg.brn_warmup * cfg.updates * cfg.grad_steps)
+    critic = OptionQ(hidden=cfg.critic_hidden, norm=True, brn_warmup=warmup, brn_momentum=cfg.brn_momentum)
+    adam = lambda: optax.adam(cfg.lr, b1=cfg.adam_b1)  # noqa: E731
+    tx_actor = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam())
+    tx_critic = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam())
+    tx_alpha = adam()
+    buffer = make_buffer(cfg.buffer_size, cfg.batch_size, prioritised=False)
+
+    def init(key, data: EnvData) -> RunnerState:
+        env = cfg.policy_env(params_model, data)
+        key, k_a, k_c = jax.random.split(key, 3)
+        _, obs = env.reset_to(jnp.zeros((), jnp.int32))
+        one = jax.tree_util.tree_map(lambda x: x[None], obs)
+        params = actor.init(k_a, one, method=actor.logits)
+        critics = jax.vmap(lambda k: critic.init(k, one))(jax.random.split(k_c, 2))
+        log_alpha = jnp.log(jnp.asarray(cfg.init_alpha, jnp.float32))
+        return RunnerState(params=params, critic=critics, log_alpha=log_alpha, actor_opt=tx_actor.init(params),
+                           critic_opt=tx_critic.init(critics["params"]), alpha_opt=tx_alpha.init(log_alpha),
+                           buffer=strong(buffer.init(example_transition(env.N))), key=key, update=jnp.zeros((), jnp.int32))
+
+    def q_train(params, stats, obs):
+        """Training mode: ``Q [2, B, A]`` and the twins' new batch statistics."""
+        def one(p, s):
+            return critic.apply({"params": p, "batch_stats": s}, obs, train=True, mutable=["batch_stats"])
+
+        q, new = jax.vmap(one)(params, stats)
+        return q, new["batch_stats"]
+
+    def update(runner: RunnerState, data: EnvData):
+        env = cfg.policy_env(params_model, data)
+        key, k_idx, k_roll, k_learn = jax.random.split(runner.key, 4)
+
+        act = make_act(actor, runner.params)
+
+        index = jax.random.randint(k_idx, (cfg.num_envs,), 0, data.num_scenarios)
+        trans, stats, _ = collect_episodes(env, act, k_roll, index, 1, cfg.gamma)
+        buf = buffer.add(runner.buffer, trans)
+        learn = (runner.update + 1) * cfg.num_envs * env.N >= cfg.learning_starts
+        b = cfg.batch_size
+
+        def grad_step(r: RunnerState, xs):
+            k, j = xs
+            batch = buffer.sample(r.buffer, k).experience
+            obs, obs_next = observe(env, batch.state), observe(env, batch.next_state)
+            alpha = jnp.exp(r.log_alpha)
+            logp_next = masked_log_softmax(actor.apply(r.params, obs_next, method=actor.logits),
+                                           obs_next.action_mask)
+            both = joint(obs, obs_next)
+
+            def critic_loss(params):
+                q, new_stats = q_train(params, r.critic["batch_stats"], both)  # [2, 2B, A]
+                q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:])
+                v_next = soft_value(q_next.min(0), logp_next, obs_next.action_mask, alpha)
+                y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal, v_next))
+                q_a = jnp.take_along_axis(q_now, batch.action[None, :, None], 2)[..., 0]
+                return 0.5 * jnp.mean((q_a - y[None]) ** 2), (new_stats, q_a.mean())
+
+            (c_loss, (new_stats, q_mean)), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
+                r.critic["params"])
+            c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic["params"])
+            critics = {"params": optax.apply_updates(r.critic["params"], c_upd), "batch_stats": new_stats}
+            # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
+            # this minibatch's statistics (the running ones are left as they are; see the module docstring).
+            q_now = q_train(critics["params"], critics["batch_stats"], obs)[0].min(0)
+            mask = obs.action_mask
+
+            def policy_loss(params):
+                logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
+                return actor_loss(logp, q_now, mask, alpha), logp
+
+            (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
+            a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
+            entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
+            al_upd, alpha_opt = tx_alpha.update(jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar),
+                                                r.alpha_opt, r.log_alpha)
+            delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1,
+                           (optax.apply_updates(r.params, a_upd), actor_opt,
+                            optax.apply_updates(r.log_alpha, al_upd), alpha_opt),
+                           (r.params, r.actor_opt, r.log_alpha, r.alpha_opt))
+            params, actor_opt, log_alpha, alpha_opt = delayed
+            new = r.replace(params=params, critic=critics, critic_opt=critic_opt, actor_opt=actor_opt,
+                            log_alpha=log_alpha, alpha_opt=alpha_opt)
+            return gate(learn, new, r), (c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean)
+
+        steps = runner.update * cfg.grad_steps + jnp.arange(cfg.grad_steps)  # the delay counts across updates
+        r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), (jax.random.split(k_learn, cfg.grad_steps),
+                                                                      steps))
+        r = r.replace(key=key, update=runner.update + 1)
+        metrics = episode_metrics(r.update, cfg.num_envs * env.N, stats)
+        metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
+        metrics["buffer_items"] = buffer_size(r.buffer).astype(jnp.float32)
+        return r, metrics
+
+    return init, update

@@ -1,0 +1,171 @@
+"""Soft actor-critic for discrete actions (Christodoulou 2019), as one jitted scan over updates.
+
+One update:
+
+1. one episode in each of ``num_envs`` environments, actions drawn from the masked categorical policy;
+2. its transitions into a uniform replay buffer;
+3. ``grad_steps`` gradient steps (after ``learning_starts`` environment steps), each on a minibatch:
+
+   * critics: twin ``Q_1, Q_2`` regress on the expected soft target over the next state's legal actions,
+     ``y = r + g (1 - terminal) sum_a' pi(a'|s') [min_i Qbar_i(s', a') - alpha log pi(a'|s')]``, with
+     ``Qbar`` the Polyak-averaged target critics;
+   * policy: ``sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]`` over legal actions;
+   * temperature: ``alpha (H(pi(.|s)) - Hbar(s))``, the target entropy of a state being a share of the log of
+     its number of legal actions, ``Hbar(s) = target_entropy * log |A(s)|`` (a state with one legal action
+     has target 0, which any policy meets; a fixed share of ``log |A|`` would ask for entropy where there is
+     no choice);
+   * targets: ``Qbar <- (1 - tau) Qbar + tau Q``.
+
+The critics read the option encoder and predict the final cost per action, ``Q = J_now - f(s, a)`` (see
+:mod:`wta_jax.agents.rainbow` for why). Feed-forward, like the paper's baselines. The exported policy is the
+actor; greedy decoding takes its most likely legal action, ``--samples`` draws from it.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from wta_jax.agents.networks import OptionQ
+from wta_jax.agents.replay import (buffer_size, collect_episodes, episode_metrics, example_transition, gate, strong, make_buffer,
+                                   masked_entropy, masked_log_softmax, observe)
+from wta_jax.env import EnvData
+from wta_jax.params import Params
+
+METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "target_entropy", "q_mean", "buffer_items")
+CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
+
+
+# --------------------------------------------------------------------------------------------- losses
+def soft_value(q_next: chex.Array, logp_next: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
+    """``V(s') = sum_a pi(a|s') [Q(s', a) - alpha log pi(a|s')]`` over legal actions, ``[B]``.
+    ``q_next [B, A]`` (the twins' minimum), ``logp_next [B, A]`` (0 where illegal)."""
+    return jnp.sum(jnp.where(mask, jnp.exp(logp_next) * (q_next - alpha * logp_next), 0.0), -1)
+
+
+def soft_target(reward, discount, terminal, v_next) -> chex.Array:
+    return reward + discount * (1.0 - terminal.astype(jnp.float32)) * v_next
+
+
+def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
+    """``mean_s sum_a pi(a|s) [alpha log pi(a|s) - Q(s, a)]`` over legal actions (``q`` held fixed)."""
+    q = jax.lax.stop_gradient(q)
+    return jnp.mean(jnp.sum(jnp.where(mask, jnp.exp(logp) * (alpha * logp - q), 0.0), -1))
+
+
+def target_entropy(mask: chex.Array, share: float) -> chex.Array:
+    """``Hbar(s) = share * log(number of legal actions)``, ``[B]``."""
+    return share * jnp.log(jnp.maximum(mask.sum(-1), 1).astype(jnp.float32))
+
+
+def temperature_loss(log_alpha: chex.Array, entropy: chex.Array, target: chex.Array) -> chex.Array:
+    """``alpha * mean(H - Hbar)``: ``alpha`` falls while the policy's entropy is above its target."""
+    return jnp.exp(log_alpha) * jnp.mean(jax.lax.stop_gradient(entropy - target))
+
+
+# --------------------------------------------------------------------------------------------- the program
+def make_act(actor, params):
+    """``act(key, obs [E]) -> action [E]`` drawn from the masked categorical policy."""
+    return lambda key, obs: jax.random.categorical(key, actor.apply(params, obs, method=actor.logits))
+
+
+
+@struct.dataclass
+class RunnerState:
+    params: Any  # the actor (exported)
+    critic: Any  # twin critics, leading axis 2
+    critic_target: Any
+    log_alpha: chex.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+    buffer: Any
+    key: chex.PRNGKey
+    update: chex.Array
+
+
+def make_parts(cfg, params_model: Params):
+    actor = cfg.network()
+    critic = OptionQ(hidden=cfg.critic_hidden)
+    tx_actor = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
+    tx_critic = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
+    tx_alpha = optax.adam(cfg.lr)
+    buffer = make_buffer(cfg.buffer_size, cfg.batch_size, prioritised=False)
+
+    def init(key, data: EnvData) -> RunnerState:
+        env = cfg.policy_env(params_model, data)
+        key, k_a, k_c = jax.random.split(key, 3)
+        _, obs = env.reset_to(jnp.zeros((), jnp.int32))
+        one = jax.tree_util.tree_map(lambda x: x[None], obs)
+        params = actor.init(k_a, one, method=actor.logits)
+        critics = jax.vmap(lambda k: critic.init(k, one))(jax.random.split(k_c, 2))
+        log_alpha = jnp.log(jnp.asarray(cfg.init_alpha, jnp.float32))
+        return RunnerState(params=params, critic=critics, critic_target=critics, log_alpha=log_alpha,
+                           actor_opt=tx_actor.init(params), critic_opt=tx_critic.init(critics),
+                           alpha_opt=tx_alpha.init(log_alpha), buffer=strong(buffer.init(example_transition(env.N))),
+                           key=key, update=jnp.zeros((), jnp.int32))
+
+    def q_values(critics, obs):
+        return jax.vmap(lambda c: critic.apply(c, obs))(critics)  # [2, B, A]
+
+    def update(runner: RunnerState, data: EnvData):
+        env = cfg.policy_env(params_model, data)
+        key, k_idx, k_roll, k_learn = jax.random.split(runner.key, 4)
+
+        act = make_act(actor, runner.params)
+
+        index = jax.random.randint(k_idx, (cfg.num_envs,), 0, data.num_scenarios)
+        trans, stats, _ = collect_episodes(env, act, k_roll, index, 1, cfg.gamma)
+        buf = buffer.add(runner.buffer, trans)
+        learn = (runner.update + 1) * cfg.num_envs * env.N >= cfg.learning_starts
+
+        def grad_step(carry, k):
+            r = carry
+            batch = buffer.sample(r.buffer, k).experience
+            obs, obs_next = observe(env, batch.state), observe(env, batch.next_state)
+            alpha = jnp.exp(r.log_alpha)
+            logp_next = masked_log_softmax(actor.apply(r.params, obs_next, method=actor.logits),
+                                           obs_next.action_mask)
+            q_next = q_values(r.critic_target, obs_next).min(0)
+            y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal,
+                                                  soft_value(q_next, logp_next, obs_next.action_mask, alpha)))
+
+            def critic_loss(critics):
+                q = q_values(critics, obs)  # [2, B, A]
+                q_a = jnp.take_along_axis(q, batch.action[None, :, None], 2)[..., 0]
+                return 0.5 * jnp.mean((q_a - y[None]) ** 2), q_a.mean()
+
+            (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(r.critic)
+            c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic)
+            critics = optax.apply_updates(r.critic, c_upd)
+            q_now = q_values(critics, obs).min(0)
+            mask = obs.action_mask
+
+            def policy_loss(params):
+                logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
+                return actor_loss(logp, q_now, mask, alpha), logp
+
+            (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
+            a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
+            params = optax.apply_updates(r.params, a_upd)
+            entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
+            al_grad = jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar)
+            al_upd, alpha_opt = tx_alpha.update(al_grad, r.alpha_opt, r.log_alpha)
+            log_alpha = optax.apply_updates(r.log_alpha, al_upd)
+            tgt = optax.incremental_update(critics, r.critic_target, cfg.tau)
+            new = r.replace(params=params, critic=critics, critic_target=tgt, log_alpha=log_alpha,
+                            actor_opt=actor_opt, critic_opt=critic_opt, alpha_opt=alpha_opt)
+            return gate(learn, new, r), (c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean)
+
+        r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), jax.random.split(k_learn, cfg.grad_steps))
+        r = r.replace(key=key, update=runner.update + 1)
+        metrics = episode_metrics(r.update, cfg.num_envs * env.N, stats)
+        metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
+        metrics["buffer_items"] = buffer_size(r.buffer).astype(jnp.float32)
+        return r, metrics
+
+    return init, update
