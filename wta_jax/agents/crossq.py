@@ -34,9 +34,10 @@ import optax
 from flax import struct
 
 from wta_jax.agents.networks import OptionQ
-from wta_jax.agents.replay import (buffer_size, collect_episodes, episode_metrics, example_transition, gate, strong,
-                                   make_buffer, masked_entropy, masked_log_softmax, observe)
-from wta_jax.agents.sac import actor_loss, make_act, soft_target, soft_value, target_entropy, temperature_loss
+from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transition, gate, gather, make_buffer,
+                                   masked_entropy, masked_log_softmax, observe, strong)
+from wta_jax.agents.sac import (actor_loss, init_soft, make_act, soft_target, soft_value, target_entropy,
+                                temperature_loss)
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
@@ -74,15 +75,11 @@ def make_parts(cfg, params_model: Params):
 
     def init(key, data: EnvData) -> RunnerState:
         env = cfg.policy_env(params_model, data)
-        key, k_a, k_c = jax.random.split(key, 3)
-        _, obs = env.reset_to(jnp.zeros((), jnp.int32))
-        one = jax.tree_util.tree_map(lambda x: x[None], obs)
-        params = actor.init(k_a, one, method=actor.logits)
-        critics = jax.vmap(lambda k: critic.init(k, one))(jax.random.split(k_c, 2))
-        log_alpha = jnp.log(jnp.asarray(cfg.init_alpha, jnp.float32))
+        key, params, critics, log_alpha = init_soft(cfg, actor, critic, key, env)
         return RunnerState(params=params, critic=critics, log_alpha=log_alpha, actor_opt=tx_actor.init(params),
                            critic_opt=tx_critic.init(critics["params"]), alpha_opt=tx_alpha.init(log_alpha),
-                           buffer=strong(buffer.init(example_transition(env.N))), key=key, update=jnp.zeros((), jnp.int32))
+                           buffer=strong(buffer.init(example_transition(env.N))), key=key,
+                           update=jnp.zeros((), jnp.int32))
 
     def q_train(params, stats, obs):
         """Training mode: ``Q [2, B, A]`` and the twins' new batch statistics."""
@@ -98,10 +95,7 @@ def make_parts(cfg, params_model: Params):
 
         act = make_act(actor, runner.params)
 
-        index = jax.random.randint(k_idx, (cfg.num_envs,), 0, data.num_scenarios)
-        trans, stats, _ = collect_episodes(env, act, k_roll, index, 1, cfg.gamma)
-        buf = buffer.add(runner.buffer, trans)
-        learn = (runner.update + 1) * cfg.num_envs * env.N >= cfg.learning_starts
+        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update, 1)
         b = cfg.batch_size
 
         def grad_step(r: RunnerState, xs):

@@ -22,7 +22,8 @@ therefore models the distribution of the final cost ``F``, on ``num_atoms`` atom
 ``Q = J_now - E[F]`` -- the same quantity GSPPO's critic predicts. The support must reach the worst plans'
 cost, the all-reserve plan's ``lam z_min K + kappa K`` (40 on s1): an infeasible plan's cost is dominated by
 ``lam V``, and clipping it would hide how far from coverage a plan is. The projection keeps the mean of a
-distribution inside the support exactly, so atoms 0.5 apart still resolve cost differences of hundredths. The Bellman target of an n-step window
+distribution inside the support exactly, so atoms 0.5 apart still resolve cost differences of hundredths.
+The Bellman target of an n-step window
 ``(reward R, discount g = gamma^k)`` is affine in the next state's atoms::
 
     F_t = (J_t - R - g J_{t+k}) + g F_{t+k}        (not terminal)
@@ -45,8 +46,8 @@ import optax
 from flax import struct
 
 from wta_jax.agents.networks import NEG_INF, Embedding, Encoder, feed_forward_context
-from wta_jax.agents.replay import (Transition, buffer_size, collect_episodes, episode_metrics, example_transition, gate, strong,
-                                   make_buffer, masked_argmax, observe)
+from wta_jax.agents.replay import (Transition, buffer_size, episode_metrics, example_transition, first_observation,
+                                   gate, gather, make_buffer, masked_argmax, observe, strong)
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
@@ -205,8 +206,7 @@ def make_parts(cfg, params_model: Params):
     def init(key: chex.PRNGKey, data: EnvData) -> RunnerState:
         env = cfg.policy_env(params_model, data)
         key, k_net, k_noise = jax.random.split(key, 3)
-        _, obs = env.reset_to(jnp.zeros((), jnp.int32))
-        one = jax.tree_util.tree_map(lambda x: x[None], obs)
+        one = first_observation(env)
         params = net.init({"params": k_net, "noise": k_noise}, one, True, method=net.atoms)
         return RunnerState(params=params, target_params=params, opt_state=tx.init(params),
                            buffer=strong(buffer.init(example_transition(env.N))), key=key,
@@ -229,11 +229,7 @@ def make_parts(cfg, params_model: Params):
 
         act = make_act(net, runner.params)
 
-        index = jax.random.randint(k_idx, (cfg.num_envs,), 0, data.num_scenarios)
-        trans, stats, _ = collect_episodes(env, act, k_roll, index, cfg.n_step, cfg.gamma)
-        buf = buffer.add(runner.buffer, trans)
-        steps_done = (runner.update + 1) * cfg.num_envs * env.N
-        learn = steps_done >= cfg.learning_starts
+        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update, cfg.n_step)
 
         beta = cfg.per_beta + (1.0 - cfg.per_beta) * jnp.minimum(runner.update / max(cfg.updates - 1, 1), 1.0)
 

@@ -124,6 +124,23 @@ def collect_episodes(env: AssignmentEnv, act: Callable, key: chex.PRNGKey, index
     return flat, stats, (actions, masks)
 
 
+def gather(cfg, env: AssignmentEnv, act: Callable, k_index: chex.PRNGKey, k_roll: chex.PRNGKey, buffer, state,
+           update: chex.Array, n_step: int):
+    """One update's experience: one episode in each of ``cfg.num_envs`` environments, from scenarios drawn
+    uniformly, written into the buffer. Returns ``(buffer state, EpisodeStats, learn)``, ``learn`` telling
+    whether ``cfg.learning_starts`` environment steps have been taken once this update's are counted."""
+    index = jax.random.randint(k_index, (cfg.num_envs,), 0, env.data.num_scenarios)
+    trans, stats, _ = collect_episodes(env, act, k_roll, index, n_step, cfg.gamma)
+    learn = (update + 1) * cfg.num_envs * env.N >= cfg.learning_starts
+    return buffer.add(state, trans), stats, learn
+
+
+def first_observation(env: AssignmentEnv) -> Observation:
+    """The first observation of scenario 0 with a batch axis of 1 (to initialise networks)."""
+    _, obs = env.reset_to(jnp.zeros((), jnp.int32))
+    return jax.tree_util.tree_map(lambda x: x[None], obs)
+
+
 # --------------------------------------------------------------------------------------------- the buffer
 def make_buffer(capacity: int, batch_size: int, prioritised: bool, priority_exponent: float = 0.5):
     """A flashbax item buffer of transitions on the device: ``init(example)``, ``add(state, batch [B])``,

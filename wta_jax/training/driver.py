@@ -1,7 +1,8 @@
 """The training driver behind ``wta train``: seeds vmapped, the env batch sharded over devices, chunks of the
 jitted update scan with progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export.
 
-The compiled program is the algorithm's update (``make_parts`` of its module in :mod:`wta_jax.agents`), scanned ``chunk`` updates at a time (the
+The compiled program is the algorithm's update (``make_parts`` of its module in :mod:`wta_jax.agents`),
+scanned ``chunk`` updates at a time (the
 whole training when ``chunk >= updates``); between chunks the driver prints progress and checkpoints. Every
 chunk has the same length, so a run resumed from a checkpoint executes exactly the same programs on exactly
 the same state as an uninterrupted one.

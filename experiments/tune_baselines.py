@@ -1,0 +1,87 @@
+"""The same small search for every RL baseline: learning rate x one key hyperparameter, each run scored by its
+greedy plans on a validation set (Helsinki s1, seed 555: neither the training set nor a held-out set).
+
+    python experiments/tune_baselines.py                    # 150 updates a run (268,800 env steps)
+    python experiments/tune_baselines.py --updates 400
+
+Grid: ``lr`` in {3e-4, 1e-3} x Rainbow's ``noisy_sigma`` in {0.1, 0.5} / SAC's and CrossQ's
+``target_entropy`` in {0.1, 0.3}. Runs go to ``checkpoints/tuning/<algo>_<lr>_<value>_<updates>`` (a rerun
+skips finished ones); the table goes to ``experiments/results/tuning.json`` and ``tuning.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+from evaluate_policy import load, make_set  # noqa: E402
+
+GRID = {"rainbow": ("noisy_sigma", (0.1, 0.5)), "sac": ("target_entropy", (0.1, 0.3)),
+        "crossq": ("target_entropy", (0.1, 0.3))}
+LRS = (3e-4, 1e-3)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--algos", nargs="+", default=list(GRID))
+    ap.add_argument("--updates", type=int, default=150)
+    args = ap.parse_args(argv)
+    train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
+    valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
+    wta = os.path.join(os.path.dirname(sys.executable), "wta")
+    runs = []
+    for algo in args.algos:
+        name, values = GRID[algo]
+        for lr in LRS:
+            for v in values:
+                out = os.path.join(ROOT, "checkpoints", "tuning", f"{algo}_{lr:g}_{v:g}_{args.updates}")
+                if not os.path.exists(os.path.join(out, "params.msgpack")):
+                    subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
+                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), "--out", out],
+                                   check=True)
+                runs.append((algo, lr, name, v, out))
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.plan import load_policy, plan_set
+
+    p, data, exact = load(valid)
+    rows = []
+    for algo, lr, name, v, out in runs:
+        t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
+        g = gap_to_exact(data, p, t, q, exact)
+        with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
+            seconds = json.load(fh)["summary"]["seconds"]
+        rows.append({"algo": algo, "lr": lr, name: v, "feasible": g["feasible"], "mean_gap": g["mean_gap"],
+                     "seconds": seconds})
+        print(f"{algo:8s} lr {lr:g} {name} {v:g}: feasible {g['feasible']:6.1%}, mean gap "
+              f"{100 * g['mean_gap']:6.2f} %", flush=True)
+    best = {}
+    for algo in args.algos:
+        mine = [r for r in rows if r["algo"] == algo]
+        best[algo] = min(mine, key=lambda r: (-r["feasible"], r["mean_gap"]))
+    with open(os.path.join(HERE, "results", "tuning.json"), "w") as fh:
+        json.dump({"updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows, "best": best},
+                  fh, indent=2)
+    lines = [f"Validation (256 Helsinki s1 scenarios, seed 555), greedy plans with the guard, after {args.updates} "
+             f"updates per run (`python experiments/tune_baselines.py --updates {args.updates}`); the best of "
+             "each algorithm (most feasible, then least gap) in bold.", "",
+             "| algo | lr | key hyperparameter | feasible | mean gap | wall time |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        name = GRID[r["algo"]][0]
+        mark = "**" if r is best[r["algo"]] else ""
+        lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r['feasible']:.1%} | "
+                     f"{mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
+    with open(os.path.join(HERE, "results", "tuning.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
