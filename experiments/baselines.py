@@ -90,7 +90,8 @@ def main(argv=None):
     lines = [f"Greedy plans, {args.count} held-out s1 scenarios per map; baselines trained {args.env_steps:,} env "
              f"steps per seed on the 1,000-scenario Helsinki training set (`python experiments/baselines.py "
              f"--env-steps {args.env_steps} --seeds {args.seeds}`).", "",
-             "| policy | Helsinki feasible | Helsinki mean gap | Zug feasible | Zug mean gap |", "| --- | --- | --- | --- | --- |"]
+             "| policy | Helsinki feasible | Helsinki mean gap | Zug feasible | Zug mean gap |",
+             "| --- | --- | --- | --- | --- |"]
     for label in results["sets"]["helsinki"]:
         h, z = results["sets"]["helsinki"][label], results["sets"]["zug"][label]
         lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "

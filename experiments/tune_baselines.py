@@ -5,7 +5,7 @@ greedy plans on a validation set (Helsinki s1, seed 555: neither the training se
     python experiments/tune_baselines.py --updates 400
 
 Grid: ``lr`` in {3e-4, 1e-3} x Rainbow's ``noisy_sigma`` in {0.1, 0.5} / SAC's and CrossQ's
-``target_entropy`` in {0.1, 0.3}. Runs go to ``checkpoints/tuning/<algo>_<lr>_<value>_<updates>`` (a rerun
+``init_alpha`` in {0.001, 0.01}. Runs go to ``checkpoints/tuning/<algo>_<lr>_<value>_<updates>`` (a rerun
 skips finished ones); the table goes to ``experiments/results/tuning.json`` and ``tuning.md``.
 """
 from __future__ import annotations
@@ -23,8 +23,10 @@ sys.path.insert(0, HERE)
 
 from evaluate_policy import load, make_set  # noqa: E402
 
-GRID = {"rainbow": ("noisy_sigma", (0.1, 0.5)), "sac": ("target_entropy", (0.1, 0.3)),
-        "crossq": ("target_entropy", (0.1, 0.3))}
+# SAC's and CrossQ's key hyperparameter is the initial temperature: in runs this short the automatic
+# temperature hardly moves (1.79M-step CrossQ: 0.010 -> 0.0072), so it sets how sharp the policy gets.
+GRID = {"rainbow": ("noisy_sigma", (0.1, 0.5)), "sac": ("init_alpha", (0.001, 0.01)),
+        "crossq": ("init_alpha", (0.001, 0.01))}
 LRS = (3e-4, 1e-3)
 
 

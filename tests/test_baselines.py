@@ -26,7 +26,8 @@ def tiny(algo: str, **kw):
     """A configuration small enough for tests, that still learns on the tiny set."""
     base = dict(num_envs=16, batch_size=32, buffer_size=1024, learning_starts=64, grad_steps=4, hidden=16,
                 lr=3e-3)
-    base.update({"num_atoms": 41, "v_min": -2.0, "v_max": 38.0} if algo == "rainbow" else {"critic_hidden": 16})
+    base.update({"num_atoms": 41, "v_min": -2.0, "v_max": 38.0, "noisy_sigma": 0.1} if algo == "rainbow"
+                else {"critic_hidden": 16, "init_alpha": 0.01})
     if algo == "crossq":  # 3e-3 collapsed to all-reserve plans; with the policy delay of 3, 40 tiny updates
         base.update(lr=1e-3, policy_delay=1)  # are too few policy steps to learn (measured: 7.5 -> 8.5)
     base.update(kw)

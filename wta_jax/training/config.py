@@ -155,15 +155,14 @@ class RainbowConfig(ReplayConfig):
     """Rainbow DQN (wta_jax.agents.rainbow)."""
 
     algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
-    lr: float = _f(1e-3, "learning rate (Adam); 60-update runs on s1: 1e-4 had not left the all-reserve plans, "
-                         "1e-3 reached a final J of 4.6 (sigma 0.5) and 2.6 (sigma 0.1)")
+    lr: float = _f(3e-4, "learning rate (Adam); the winner of experiments/tune_baselines.py (results/tuning.md)")
     adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
     n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
     num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
     v_min: float = _f(-2.0, "lowest atom, a final cost of the policy's environment")
     v_max: float = _f(64.0, "highest atom (costs above count as v_max); the all-reserve plan costs lam z_min K + "
                             "kappa K: 40 on s1, 60 on s2 with the default constants")
-    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's 0.5 explored too much here)")
+    noisy_sigma: float = _f(0.5, "sigma_0 of the factorised noisy layers (Rainbow's; the tuning's winner)")
     per_alpha: float = _f(0.5, "priority exponent of the replay")
     per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1")
     target_every: int = _f(25, "updates between copies of the online network to the target")
@@ -186,7 +185,8 @@ class SoftConfig(ReplayConfig):
     """What discrete SAC and CrossQ share: the actor, the twin critics and the temperature."""
 
     critic_hidden: int = _f(64, "width of the critics")
-    init_alpha: float = _f(0.01, "initial temperature")
+    init_alpha: float = _f(0.001, "initial temperature (in short runs it hardly moves from here; the tuning's "
+                                  "winner for SAC and CrossQ)")
     target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
 
     def network(self):
@@ -200,6 +200,7 @@ class SACConfig(SoftConfig):
     """Discrete SAC (wta_jax.agents.sac)."""
 
     algo: str = _f("sac", ALGO_HELP, list(ALGOS))
+    lr: float = _f(1e-3, "learning rate (Adam) of every network; the tuning's winner")
     tau: float = _f(0.005, "Polyak step of the target critics")
 
     ALGOS = ("sac",)
