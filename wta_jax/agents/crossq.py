@@ -35,9 +35,8 @@ from flax import struct
 
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transition, gate, gather, make_buffer,
-                                   masked_entropy, masked_log_softmax, observe, strong)
-from wta_jax.agents.sac import (actor_loss, init_soft, make_act, soft_target, soft_value, target_entropy,
-                                temperature_loss)
+                                   masked_log_softmax, observe, strong)
+from wta_jax.agents.sac import init_soft, make_act, policy_and_temperature, soft_target, soft_value
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
@@ -122,20 +121,9 @@ def make_parts(cfg, params_model: Params):
             # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
             # this minibatch's statistics (the running ones are left as they are; see the module docstring).
             q_now = q_train(critics["params"], critics["batch_stats"], obs)[0].min(0)
-            mask = obs.action_mask
-
-            def policy_loss(params):
-                logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
-                return actor_loss(logp, q_now, mask, alpha), logp
-
-            (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
-            a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
-            entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
-            al_upd, alpha_opt = tx_alpha.update(jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar),
-                                                r.alpha_opt, r.log_alpha)
-            delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1,
-                           (optax.apply_updates(r.params, a_upd), actor_opt,
-                            optax.apply_updates(r.log_alpha, al_upd), alpha_opt),
+            stepped, (a_loss, entropy, h_bar) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs,
+                                                                       q_now, alpha)
+            delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1, stepped,
                            (r.params, r.actor_opt, r.log_alpha, r.alpha_opt))
             params, actor_opt, log_alpha, alpha_opt = delayed
             new = r.replace(params=params, critic=critics, critic_opt=critic_opt, actor_opt=actor_opt,

@@ -57,6 +57,26 @@ def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Ar
     return jnp.mean(jnp.sum(jnp.where(mask, jnp.exp(logp) * (alpha * logp - q), 0.0), -1))
 
 
+def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.Array, alpha: chex.Array):
+    """One step of the policy and of the temperature against fixed critic values ``q_now [B, A]``.
+
+    Returns ``(params, actor_opt, log_alpha, alpha_opt)`` after the step and ``(actor loss, entropy [B],
+    target entropy [B])``. ``r`` holds ``params``, ``actor_opt``, ``log_alpha``, ``alpha_opt``."""
+    mask = obs.action_mask
+
+    def policy_loss(params):
+        logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
+        return actor_loss(logp, q_now, mask, alpha), logp
+
+    (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
+    a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
+    entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
+    al_upd, alpha_opt = tx_alpha.update(jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar), r.alpha_opt,
+                                        r.log_alpha)
+    new = (optax.apply_updates(r.params, a_upd), actor_opt, optax.apply_updates(r.log_alpha, al_upd), alpha_opt)
+    return new, (a_loss, entropy, h_bar)
+
+
 def target_entropy(mask: chex.Array, share: float) -> chex.Array:
     """``Hbar(s) = share * log(number of legal actions)``, ``[B]``."""
     return share * jnp.log(jnp.maximum(mask.sum(-1), 1).astype(jnp.float32))
@@ -145,19 +165,8 @@ def make_parts(cfg, params_model: Params):
             c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic)
             critics = optax.apply_updates(r.critic, c_upd)
             q_now = q_values(critics, obs).min(0)
-            mask = obs.action_mask
-
-            def policy_loss(params):
-                logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
-                return actor_loss(logp, q_now, mask, alpha), logp
-
-            (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
-            a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
-            params = optax.apply_updates(r.params, a_upd)
-            entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
-            al_grad = jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar)
-            al_upd, alpha_opt = tx_alpha.update(al_grad, r.alpha_opt, r.log_alpha)
-            log_alpha = optax.apply_updates(r.log_alpha, al_upd)
+            (params, actor_opt, log_alpha, alpha_opt), (a_loss, entropy, h_bar) = policy_and_temperature(
+                cfg, actor, tx_actor, tx_alpha, r, obs, q_now, alpha)
             tgt = optax.incremental_update(critics, r.critic_target, cfg.tau)
             new = r.replace(params=params, critic=critics, critic_target=tgt, log_alpha=log_alpha,
                             actor_opt=actor_opt, critic_opt=critic_opt, alpha_opt=alpha_opt)
