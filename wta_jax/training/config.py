@@ -155,14 +155,16 @@ class RainbowConfig(ReplayConfig):
     """Rainbow DQN (wta_jax.agents.rainbow)."""
 
     algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
-    lr: float = _f(3e-4, "learning rate (Adam); the winner of experiments/tune_baselines.py (results/tuning.md)")
+    lr: float = _f(1e-3, "learning rate (Adam); 1,000-update runs: lr 1e-3 with sigma 0.1 gave 5.18 %, the 150-update "
+                         "tuning's winner (3e-4, 0.5) 9.95 % (experiments/results/baselines*.md)")
     adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
     n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
     num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
     v_min: float = _f(-2.0, "lowest atom, a final cost of the policy's environment")
     v_max: float = _f(64.0, "highest atom (costs above count as v_max); the all-reserve plan costs lam z_min K + "
                             "kappa K: 40 on s1, 60 on s2 with the default constants")
-    noisy_sigma: float = _f(0.5, "sigma_0 of the factorised noisy layers (Rainbow's; the tuning's winner)")
+    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's 0.5 won the 150-update tuning and "
+                                 "lost at 1,000 updates)")
     per_alpha: float = _f(0.5, "priority exponent of the replay")
     per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1")
     target_every: int = _f(25, "updates between copies of the online network to the target")
@@ -185,8 +187,8 @@ class SoftConfig(ReplayConfig):
     """What discrete SAC and CrossQ share: the actor, the twin critics and the temperature."""
 
     critic_hidden: int = _f(64, "width of the critics")
-    init_alpha: float = _f(0.001, "initial temperature (in short runs it hardly moves from here; the tuning's "
-                                  "winner for SAC and CrossQ)")
+    init_alpha: float = _f(0.01, "initial temperature (in short runs it hardly moves from here; 1e-3, the "
+                                 "150-update tuning's winner, lost at 1,000 updates)")
     target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
 
     def network(self):
@@ -200,7 +202,6 @@ class SACConfig(SoftConfig):
     """Discrete SAC (wta_jax.agents.sac)."""
 
     algo: str = _f("sac", ALGO_HELP, list(ALGOS))
-    lr: float = _f(1e-3, "learning rate (Adam) of every network; the tuning's winner")
     tau: float = _f(0.005, "Polyak step of the target critics")
 
     ALGOS = ("sac",)
