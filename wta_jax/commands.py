@@ -9,7 +9,7 @@ import sys
 from wta_jax.assign import AssignConfig
 from wta_jax.cli import COMMANDS
 from wta_jax.config import _f
-from wta_jax.training.config import CONFIGS, TrainConfig, config_class
+from wta_jax.training.config import ALGOS, CONFIGS, TrainConfig, config_class
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,7 +17,7 @@ class BenchConfig:
     what: str = _f("prep", "what to measure (train includes plan)", ["prep", "model", "train", "plan"])
     algo: str = _f("gsppo", "with --what train: gsppo (its full figures, then planning), another algorithm, or "
                             "all (the seven algorithms at 256 and 1,024 environments)",
-                   ["all", "gsppo", "ppo", "ppo-ehr", "ppo-npe", "rainbow", "sac", "crossq"])
+                   ["all", *ALGOS])
     map: str | None = _f(None, "map for prep (default: the bundled map)")
     count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
     seed: int = _f(12345, "seed of the benchmark's scenarios")
@@ -37,8 +37,6 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
     elif cfg.algo == "gsppo":
         res = bench.bench_train(cfg.seed)
     else:
-        from wta_jax.training.config import ALGOS
-
         res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
     if cfg.json_out:
         atomic_write_text(cfg.json_out, json.dumps(res, indent=2) + "\n")
@@ -156,7 +154,7 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     algo = getattr(args, "algo", "gsppo")
     cls = config_class(algo)
     own = {f.name for f in dataclasses.fields(cls)}
-    foreign = sorted({f.name for c in CONFIGS for f in dataclasses.fields(c)} - own & set(vars(args)))
+    foreign = sorted(({f.name for c in CONFIGS for f in dataclasses.fields(c)} - own) & set(vars(args)))
     if foreign:
         raise ValueError(f"--algo {algo} has no option {', '.join('--' + n.replace('_', '-') for n in foreign)}")
     train_cfg = config_from_args(cls, args)

@@ -34,13 +34,15 @@ import optax
 from flax import struct
 
 from wta_jax.agents.networks import OptionQ
-from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transition, gate, gather, make_buffer,
-                                   masked_log_softmax, observe, strong)
-from wta_jax.agents.sac import init_soft, make_act, policy_and_temperature, soft_target, soft_value
+from wta_jax.agents.replay import (example_transition, gate, gather, make_buffer, masked_log_softmax, observe,
+                                   strong)
+from wta_jax.agents.sac import (init_soft, make_act, policy_and_temperature, soft_metrics, soft_target,
+                                soft_value)
+from wta_jax.agents.sac import METRICS as SAC_METRICS
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
-METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "target_entropy", "q_mean", "buffer_items")
+METRICS = SAC_METRICS  # its metrics.csv columns are SAC's (written by sac.soft_metrics)
 CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 
 
@@ -134,9 +136,6 @@ def make_parts(cfg, params_model: Params):
         r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), (jax.random.split(k_learn, cfg.grad_steps),
                                                                       steps))
         r = r.replace(key=key, update=runner.update + 1)
-        metrics = episode_metrics(r.update, cfg.num_envs * env.N, stats)
-        metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
-        metrics["buffer_items"] = buffer_size(r.buffer).astype(jnp.float32)
-        return r, metrics
+        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer)
 
     return init, update

@@ -128,13 +128,17 @@ class RainbowQ(nn.Module):
 
     def q(self, obs: Observation, noisy: bool = False) -> chex.Array:
         """``Q = J_now - E[final cost]`` per action ``[..., 1 + K L]`` (unmasked)."""
-        probs = jax.nn.softmax(self.atoms(obs, noisy), -1)
-        return obs.J_now[..., None] - probs @ self.support
+        return expected_q(self.atoms(obs, noisy), obs.J_now, self.support)
 
     def __call__(self, h: chex.Array, obs: Observation, reset: chex.Array):
         q = self.q(obs)
         logits = jnp.where(obs.action_mask, q, NEG_INF)
         return h, logits, logits.max(-1)
+
+
+def expected_q(atom_logits: chex.Array, J_now: chex.Array, support: chex.Array) -> chex.Array:
+    """``Q = J_now - E[F]`` per action ``[..., A_act]`` from atom logits ``[..., A_act, atoms]``."""
+    return J_now[..., None] - jax.nn.softmax(atom_logits, -1) @ support
 
 
 # --------------------------------------------------------------------------------------------- the loss
@@ -219,7 +223,7 @@ def make_parts(cfg, params_model: Params):
         logits = net.apply(params, obs, True, method=net.atoms, rngs={"noise": keys[1]})  # [B, 1 + K L, A]
         logp = jax.nn.log_softmax(jnp.take_along_axis(logits, batch.action[:, None, None], 1)[:, 0], -1)
         ce = -jnp.sum(m * logp, -1)  # [B]
-        q = obs.J_now[:, None] - jax.nn.softmax(logits, -1) @ net.support
+        q = expected_q(logits, obs.J_now, net.support)
         q_taken = jnp.take_along_axis(q, batch.action[:, None], 1)[:, 0]
         return jnp.sum(weights * ce) / jnp.maximum(jnp.sum(weights > 0), 1), (ce, q_taken)
 

@@ -77,6 +77,15 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
     return new, (a_loss, entropy, h_bar)
 
 
+def soft_metrics(update, steps_per_update: int, stats, aux, buffer_state) -> dict:
+    """An update's metrics row: the episodes' columns, then :data:`METRICS` from the gradient steps' ``aux``
+    (critic loss, actor loss, alpha, entropy, target entropy, mean Q; each ``[grad_steps]``)."""
+    metrics = episode_metrics(update, steps_per_update, stats)
+    metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
+    metrics["buffer_items"] = buffer_size(buffer_state).astype(jnp.float32)
+    return metrics
+
+
 def target_entropy(mask: chex.Array, share: float) -> chex.Array:
     """``Hbar(s) = share * log(number of legal actions)``, ``[B]``."""
     return share * jnp.log(jnp.maximum(mask.sum(-1), 1).astype(jnp.float32))
@@ -174,9 +183,6 @@ def make_parts(cfg, params_model: Params):
 
         r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), jax.random.split(k_learn, cfg.grad_steps))
         r = r.replace(key=key, update=runner.update + 1)
-        metrics = episode_metrics(r.update, cfg.num_envs * env.N, stats)
-        metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
-        metrics["buffer_items"] = buffer_size(r.buffer).astype(jnp.float32)
-        return r, metrics
+        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer)
 
     return init, update
