@@ -2,10 +2,10 @@
 plans on held-out s1 sets of the training map (Helsinki, seed 999) and of a map never trained on (Zug).
 
     python experiments/baselines.py                                  # the issue's budget: 4,300,800 steps, 3 seeds
-    python experiments/baselines.py --env-steps 1792000 --seeds 1    # what one session's CPU allowed
+    python experiments/baselines.py --env-steps 1792000 --seeds 3    # what one session's CPU allowed
 
-Each run is a `wta train` subprocess (a fresh process per run); its folder is
-``checkpoints/baselines/<algo>_<env_steps>_<seeds>``. Writes ``experiments/results/baselines.json`` and
+Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be added to a finished study and an
+interrupted one resumes); its folder is ``checkpoints/baselines/<algo>_<env_steps>_seed<S>``. Writes ``experiments/results/baselines.json`` and
 ``baselines.md``: per policy and set, greedy plans with and without the cover guard (feasible share, mean gap
 to the exact optimum), beside the shipped GSPPO policy and the myopic greedy heuristic.
 """
@@ -18,6 +18,8 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
@@ -26,16 +28,24 @@ sys.path.insert(0, HERE)
 from evaluate_policy import SECOND_MAP, load, make_set  # noqa: E402
 
 TRAIN_SET = os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz")
+# Ablations, trained and scored like the algorithms: name -> (algo, extra `wta train` options).
+VARIANTS = {"crossq-nobrn": ("crossq", ["--critic-norm", "none"]),
+            "crossq-separate": ("crossq", ["--critic-norm", "separate", "--no-norm-weights"])}
 
 
-def train(algo: str, env_steps: int, seeds: int, extra: list[str]) -> str:
-    out = os.path.join(ROOT, "checkpoints", "baselines", f"{algo}_{env_steps}_{seeds}")
+def run_folder(name: str, env_steps: int, seed: int) -> str:
+    return os.path.join(ROOT, "checkpoints", "baselines", f"{name}_{env_steps}_seed{seed}")
+
+
+def train(name: str, env_steps: int, seed: int) -> str:
+    algo, extra = VARIANTS.get(name, (name, []))
+    out = run_folder(name, env_steps, seed)
     if os.path.exists(os.path.join(out, "params.msgpack")):
         print(f"{algo}: run exists in {out}", flush=True)
         return out
     resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
     cmd = [os.path.join(os.path.dirname(sys.executable), "wta"), "train", "--algo", algo, "--set", TRAIN_SET,
-           "--env-steps", str(env_steps), "--seeds", str(seeds), "--out", out, *resume, *extra]
+           "--env-steps", str(env_steps), "--seed", str(seed), "--seeds", "1", "--out", out, *resume, *extra]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
     return out
@@ -43,7 +53,11 @@ def train(algo: str, env_steps: int, seeds: int, extra: list[str]) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algos", nargs="+", default=["rainbow", "sac", "crossq"])
+    ap.add_argument("--algos", nargs="+", default=["gsppo", "ppo", "rainbow", "sac", "crossq"],
+                    help=f"algorithms (or ablations: {', '.join(VARIANTS)})")
+    ap.add_argument("--name", default="baselines", help="results file stem in experiments/results/")
+    ap.add_argument("--eval-only", action="store_true", help="score the finished runs, train nothing")
+    ap.add_argument("--train-only", action="store_true", help="train the missing runs, score nothing")
     ap.add_argument("--env-steps", type=int, default=4_300_800, help="per seed (GSPPO's default run: 4,300,800)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--count", type=int, default=256)
@@ -54,26 +68,34 @@ def main(argv=None):
                                                                           f"heldout_s1_{args.count}_999.npz")),
             "zug": make_set(SECOND_MAP, "s1", args.count, 999, os.path.join(HERE, "results", "sets",
                                                                            f"zug_s1_{args.count}_999.npz"))}
-    runs = {a: train(a, args.env_steps, args.seeds, []) for a in args.algos}
+    if args.eval_only:  # score the finished runs only (seeds missing from an algorithm are left out)
+        runs = {(a, s): run_folder(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)
+                if os.path.exists(os.path.join(run_folder(a, args.env_steps, s), "params.msgpack"))}
+    else:
+        runs = {(a, s): train(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)}
+    seeds_of = {a: [s for (b, s) in runs if b == a] for a in args.algos}
+    if args.train_only:
+        return None
     from wta_jax.evaluate import gap_to_exact
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.solvers import solve
 
-    results = {"env_steps_per_seed": args.env_steps, "seeds": args.seeds, "sets": {}, "runs": {}}
-    for algo, out in runs.items():
+    results = {"env_steps_per_seed": args.env_steps, "seeds": args.seeds, "sets": {}, "runs": {}, "summary": {}}
+    for (algo, s), out in runs.items():
         with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
             summary = json.load(fh)["summary"]
-        results["runs"][algo] = {"folder": os.path.relpath(out, ROOT), "seconds": summary["seconds"],
-                                 "env_steps": summary["env_steps"], "updates": summary["updates"]}
-    policies = {"gsppo (shipped)": os.path.join(ROOT, "checkpoints", "default", "params.msgpack")}
-    for algo, out in runs.items():
-        for s in range(args.seeds):
-            policies[f"{algo} seed {s}"] = os.path.join(out, f"params_seed{s}.msgpack")
+        results["runs"][f"{algo} seed {s}"] = {"folder": os.path.relpath(out, ROOT), "seconds": summary["seconds"],
+                                               "env_steps": summary["env_steps"], "updates": summary["updates"]}
+    policies = {"gsppo (shipped, 4.3M steps)": os.path.join(ROOT, "checkpoints", "default", "params.msgpack")}
+    for (algo, s), out in runs.items():
+        policies[f"{algo} seed {s}"] = os.path.join(out, "params.msgpack")
     for name, path in sets.items():
         p, data, exact = load(path)
         rows = {}
-        g = solve("greedy", p, data)
-        rows["myopic greedy heuristic"] = gap_to_exact(data, p, g.target, g.path, exact)
+        for method, label in (("greedy", "myopic greedy heuristic"), ("ga", "AGA (wta solve --method ga)")):
+            t0 = time.perf_counter()
+            g = solve(method, p, data)
+            rows[label] = {**gap_to_exact(data, p, g.target, g.path, exact), "seconds": time.perf_counter() - t0}
         for label, file in policies.items():
             pol = load_policy(file)
             for guard in (True, False):
@@ -85,21 +107,45 @@ def main(argv=None):
         for label, r in rows.items():
             print(f"{name:9s} {label:32s} feasible {r['feasible']:6.1%}  mean gap {100 * r['mean_gap']:6.2f} %",
                   flush=True)
-    with open(os.path.join(HERE, "results", "baselines.json"), "w") as fh:
+        for algo in args.algos:
+            if not seeds_of[algo]:
+                continue
+            per = lambda key, suffix="": [rows[f"{algo} seed {s}{suffix}"][key] for s in seeds_of[algo]]  # noqa
+            results["summary"].setdefault(algo, {})[name] = {
+                "mean_gap": float(np.mean(per("mean_gap"))), "std_gap": float(np.std(per("mean_gap"))),
+                "feasible": float(np.mean(per("feasible"))),
+                "feasible_unguarded": float(np.mean(per("feasible", " unguarded"))),
+                "mean_gap_unguarded": float(np.mean(per("mean_gap", " unguarded"))), "seeds": len(seeds_of[algo])}
+    with open(os.path.join(HERE, "results", f"{args.name}.json"), "w") as fh:
         json.dump(results, fh, indent=2)
-    lines = [f"Greedy plans, {args.count} held-out s1 scenarios per map; baselines trained {args.env_steps:,} env "
-             f"steps per seed on the 1,000-scenario Helsinki training set (`python experiments/baselines.py "
-             f"--env-steps {args.env_steps} --seeds {args.seeds}`).", "",
-             "| policy | Helsinki feasible | Helsinki mean gap | Zug feasible | Zug mean gap |",
-             "| --- | --- | --- | --- | --- |"]
+    cmd = (f"`python experiments/baselines.py --env-steps {args.env_steps} --seeds {args.seeds} --algos "
+           f"{' '.join(args.algos)}`")
+    lines = [f"Greedy plans (cover guard on; feasible share without it in brackets), {args.count} held-out s1 scenarios per "
+             f"map, gap to the exact optimum. Every algorithm trained {args.env_steps:,} env steps per seed, "
+             f"{args.seeds} seeds, on the 1,000-scenario Helsinki training set ({cmd}); mean +- std over seeds.",
+             "", "| algorithm | Helsinki feasible (unguarded) | Helsinki mean gap | Zug feasible (unguarded) | "
+             "Zug mean gap | wall time per seed |", "| --- | --- | --- | --- | --- | --- |"]
+    for label in ("myopic greedy heuristic", "AGA (wta solve --method ga)"):
+        h, z = results["sets"]["helsinki"][label], results["sets"]["zug"][label]
+        lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "
+                     f"{100 * z['mean_gap']:.2f} % | {h['seconds'] / args.count * 1e3:.1f} ms per scenario |")
+    for algo, by_set in results["summary"].items():
+        h, z = by_set["helsinki"], by_set["zug"]
+        wall = np.mean([results["runs"][f"{algo} seed {s}"]["seconds"] for s in seeds_of[algo]]) / 60
+        lines.append(f"| {algo} ({h['seeds']} seed{'s' if h['seeds'] > 1 else ''}) | {h['feasible']:.1%} "
+                     f"({h['feasible_unguarded']:.1%}) | {100 * h['mean_gap']:.2f} "
+                     f"+- {100 * h['std_gap']:.2f} % | {z['feasible']:.1%} ({z['feasible_unguarded']:.1%}) | "
+                     f"{100 * z['mean_gap']:.2f} +- {100 * z['std_gap']:.2f} % | {wall:.1f} min |")
+    lines += ["", "Per seed:", "", "| policy | Helsinki feasible | Helsinki mean gap | Zug feasible | Zug mean gap |",
+              "| --- | --- | --- | --- | --- |"]
     for label in results["sets"]["helsinki"]:
         h, z = results["sets"]["helsinki"][label], results["sets"]["zug"][label]
         lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "
                      f"{100 * z['mean_gap']:.2f} % |")
     lines += ["", "| run | updates | env steps per seed | wall time |", "| --- | --- | --- | --- |"]
-    for algo, r in results["runs"].items():
-        lines.append(f"| {algo} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min |")
-    with open(os.path.join(HERE, "results", "baselines.md"), "w") as fh:
+    for run, r in results["runs"].items():
+        lines.append(f"| {run} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min |")
+    with open(os.path.join(HERE, "results", f"{args.name}.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
     print("\n".join(lines))
     return results

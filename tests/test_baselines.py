@@ -29,7 +29,9 @@ def tiny(algo: str, **kw):
     base.update({"num_atoms": 41, "v_min": -2.0, "v_max": 38.0, "noisy_sigma": 0.1} if algo == "rainbow"
                 else {"critic_hidden": 16, "init_alpha": 0.01})
     if algo == "crossq":  # 3e-3 collapsed to all-reserve plans; with the policy delay of 3, 40 tiny updates
-        base.update(lr=1e-3, policy_delay=1)  # are too few policy steps to learn (measured: 7.5 -> 8.5)
+        # are too few policy steps to learn (measured: 7.5 -> 8.5); critics of width 16 did not learn at all
+        # (7.65 -> 7.29; 32: 7.18 -> 2.13)
+        base.update(lr=1e-3, policy_delay=1, critic_hidden=32)
     base.update(kw)
     return config_class(algo)(**base)
 
@@ -168,6 +170,45 @@ def test_batch_renormalisation_train_and_inference_match_numpy():
     # Inference: the running statistics, whatever the batch.
     y3 = layer.apply(v2, jnp.asarray(x), train=False)
     np.testing.assert_allclose(np.asarray(y3), (x - run_mu) / run_std, rtol=1e-4, atol=1e-4)
+
+
+def test_batch_renormalisation_weighted_statistics_match_numpy():
+    """Float weights (CrossQ's action-weighted option layer) give the weighted mean and variance."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(1.0, 2.0, size=(6, 7, 3)).astype(np.float32)
+    w = rng.random((6, 7)).astype(np.float32) * (rng.random((6, 7)) > 0.4)
+    eps = 1e-3
+    layer = BatchRenorm(warmup=1, eps=eps)
+    v = layer.init(jax.random.PRNGKey(0), jnp.asarray(x), jnp.asarray(w), train=True)
+    y, _ = layer.apply(v, jnp.asarray(x), jnp.asarray(w), train=True, mutable=["batch_stats"])
+    mu = (w[..., None] * x).sum((0, 1)) / w.sum()
+    var = (w[..., None] * (x - mu) ** 2).sum((0, 1)) / w.sum()
+    np.testing.assert_allclose(np.asarray(y), (x - mu) / np.sqrt(var + eps), rtol=1e-4, atol=1e-4)
+
+
+def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
+    """CrossQ's critic ('shared'): the reserve's hidden units are normalised with the options' statistics and
+    read by the same output layer; the statistics count only legal actions, weighted when weights are given."""
+    from wta_jax.agents.networks import OptionQ
+    from wta_jax.agents.replay import first_observation
+
+    p, data = small
+    cfg = tiny("crossq")
+    env = cfg.policy_env(p, data)
+    obs = jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(4)))
+    critic = OptionQ(hidden=8, norm="shared", brn_warmup=10)
+    v = critic.init(jax.random.PRNGKey(0), first_observation(env))
+    assert "reserve_out" not in v["params"] and "reserve_norm" not in v["batch_stats"]
+    a = obs.action_mask.shape[-1]
+    q, _ = critic.apply(v, obs, train=True, mutable=["batch_stats"])
+    chex.assert_shape(q, (4, a))
+    # Weights that are 0 on an action leave the statistics (so every Q) as if that action were illegal.
+    w = jnp.where(obs.action_mask, 1.0, 0.0).at[:, 0].set(0.0)
+    q_w, _ = critic.apply(v, obs, train=True, weights=w, mutable=["batch_stats"])
+    no_res = obs._replace(action_mask=obs.action_mask.at[:, 0].set(False))
+    q_m, _ = critic.apply(v, no_res, train=True, mutable=["batch_stats"])
+    np.testing.assert_allclose(np.asarray(q_w), np.asarray(q_m), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(np.asarray(q_w), np.asarray(q))  # the reserve rows do move the statistics
 
 
 # --------------------------------------------------------------------------------------------- replay

@@ -114,4 +114,33 @@ def render_curves(rows: Sequence[Mapping[str, float]], out: str, keys: Sequence[
     _save(fig, out)
 
 
-__all__ = ["render_scenario", "render_curves", "TYPE_NAMES"]
+def render_diagnostics(rows: Sequence[Mapping[str, float]], out: str, title: str = "plasticity diagnostics") -> None:
+    """The plasticity diagnostics of a run (:mod:`wta_jax.agents.diagnostics`) against env steps: dormant
+    share per layer, the GRU's saturated share and the effective ranks, parameter norms per group, and the
+    change per update with the gradient norm (log scale)."""
+    if not rows:
+        return
+    x = [r.get("env_steps", i) for i, r in enumerate(rows)]
+    cols = list(rows[0])
+    panels = [("dormant share", [c for c in cols if c.startswith("dormant_")], False),
+              ("effective rank", [c for c in cols if c.startswith("srank_")], False),
+              ("saturated share", [c for c in cols if c.startswith("saturated_")], False),
+              ("parameter norm", [c for c in cols if c.startswith("norm_")], False),
+              ("change per update, gradient norm", [c for c in cols if c.startswith("change_")] + ["grad_norm"],
+               True)]
+    panels = [p for p in panels if p[1] and all(k in rows[0] for k in p[1])]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.4 * len(panels)), sharex=True, squeeze=False)
+    for ax, (label, keys, log) in zip(axes[:, 0], panels):
+        for k in keys:
+            ax.plot(x, [r[k] for r in rows], lw=1.1, label=k.split("_", 1)[1] if k != "grad_norm" else k)
+        if log and min(min(r[k] for r in rows) for k in keys) > 0:
+            ax.set_yscale("log")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, ncol=4, loc="best")
+    axes[-1, 0].set_xlabel("env steps")
+    axes[0, 0].set_title(title)
+    _save(fig, out)
+
+
+__all__ = ["render_scenario", "render_curves", "render_diagnostics", "TYPE_NAMES"]

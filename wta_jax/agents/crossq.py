@@ -6,22 +6,27 @@ distributions and the bootstrap ``Q(s', .)`` is computed by the same (training-m
 then held fixed (``stop_gradient``). One update is :mod:`wta_jax.agents.sac`'s with these changes:
 
 * critics: :class:`~wta_jax.agents.networks.OptionQ` with :class:`~wta_jax.agents.networks.BatchRenorm`
-  before each hidden activation of the head, wider (``critic_hidden``); no target critics, no Polyak step;
+  before each hidden activation of the head (``critic_norm``); no target critics, no Polyak step;
 * the policy and the temperature are updated every ``policy_delay`` critic steps, reading the critics
-  normalised by the minibatch's own statistics. The authors read them in inference mode; here the running
-  statistics (momentum 0.99) lag the critics for the first few hundred steps, most of a short run (a tiny
-  fixed-seed run, policy delay 1: final J 5.2 with inference mode, 4.0 with this);
+  normalised by the minibatch's own statistics (``actor_stats``; the authors read them in inference mode);
 * Adam with ``beta1 = adam_b1`` (0.5, the authors' choice) for every network;
 * batch renormalisation behaves as batch normalisation for its first ``brn_warmup`` share of the run's
   critic steps (the authors use 100k steps, more than a whole short run has), then renormalises with
   ``r_max = 3``, ``d_max = 5``.
 
 What the discrete adaptation changed (nobody publishes one): the soft target is SAC-discrete's expectation
-over the next state's legal actions instead of one sampled next action; the normalised layers are those of
-the option-scoring head (the encoder's option embeddings feed one hidden layer per option, normalised over
-the legal options of the joint batch -- masked statistics, so illegal and padded options do not move them --
-and the reserve and context layers over the batch rows); the target entropy is SAC-discrete's per-state
-``target_entropy * log |A(s)|``.
+over the next state's legal actions instead of one sampled next action; the target entropy is SAC-discrete's
+per-state ``target_entropy * log |A(s)|``; and the normalised layers are those of the option-scoring head.
+CrossQ normalises over ``(s, a)`` rows; a critic that scores every action at once has no such rows, so here
+the hidden layer of the head holds one row per legal action of each state of the joint batch -- every
+``(target, path)`` option **and the reserve** (``critic_norm="shared"``: one set of statistics, one output
+layer) -- and the context layer one row per state. Normalising the reserve in a layer of its own
+(``"separate"``, the first design) puts ``Q(reserve)`` and ``Q(option)`` on scales that drift apart as the
+statistics move: in 150-update runs the policy collapsed to all-reserve plans (training ``J`` near 40) within
+~10 updates, with the critic loss diverging, for good where it read the critics as they were trained (the
+joint batch's statistics, or inference mode) and for a while where it read them with the minibatch's own; the
+shared layer did not collapse. No design with batch normalisation matched the critic without any (``"none"``,
+SAC without target networks) in those runs: ``experiments/results/crossq_design.md``.
 """
 from __future__ import annotations
 
@@ -67,7 +72,7 @@ def joint(a: Observation, b: Observation) -> Observation:
 def make_parts(cfg, params_model: Params):
     actor = cfg.network()
     warmup = int(cfg.brn_warmup * cfg.updates * cfg.grad_steps)
-    critic = OptionQ(hidden=cfg.critic_hidden, norm=True, brn_warmup=warmup, brn_momentum=cfg.brn_momentum)
+    critic = OptionQ(hidden=cfg.critic_hidden, norm=cfg.critic_norm, brn_warmup=warmup, brn_momentum=cfg.brn_momentum)
     adam = lambda: optax.adam(cfg.lr, b1=cfg.adam_b1)  # noqa: E731
     tx_actor = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam())
     tx_critic = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam())
@@ -77,15 +82,19 @@ def make_parts(cfg, params_model: Params):
     def init(key, data: EnvData) -> RunnerState:
         env = cfg.policy_env(params_model, data)
         key, params, critics, log_alpha = init_soft(cfg, actor, critic, key, env)
+        critics = {"params": critics["params"], "batch_stats": critics.get("batch_stats", {})}
         return RunnerState(params=params, critic=critics, log_alpha=log_alpha, actor_opt=tx_actor.init(params),
                            critic_opt=tx_critic.init(critics["params"]), alpha_opt=tx_alpha.init(log_alpha),
                            buffer=strong(buffer.init(example_transition(env.N))), key=key,
                            update=jnp.zeros((), jnp.int32))
 
-    def q_train(params, stats, obs):
+    def q_train(params, stats, obs, weights=None):
         """Training mode: ``Q [2, B, A]`` and the twins' new batch statistics."""
         def one(p, s):
-            return critic.apply({"params": p, "batch_stats": s}, obs, train=True, mutable=["batch_stats"])
+            if cfg.critic_norm == "none":
+                return critic.apply({"params": p}, obs), {"batch_stats": s}
+            return critic.apply({"params": p, "batch_stats": s}, obs, train=True, weights=weights,
+                                mutable=["batch_stats"])
 
         q, new = jax.vmap(one)(params, stats)
         return q, new["batch_stats"]
@@ -107,9 +116,13 @@ def make_parts(cfg, params_model: Params):
             logp_next = masked_log_softmax(actor.apply(r.params, obs_next, method=actor.logits),
                                            obs_next.action_mask)
             both = joint(obs, obs_next)
+            w_both = None
+            if cfg.norm_weights:  # the statistics of (s, a) and (s', a' ~ pi), as in CrossQ
+                w_both = jnp.concatenate([jax.nn.one_hot(batch.action, obs.action_mask.shape[-1]),
+                                          jnp.exp(logp_next)], 0)
 
             def critic_loss(params):
-                q, new_stats = q_train(params, r.critic["batch_stats"], both)  # [2, 2B, A]
+                q, new_stats = q_train(params, r.critic["batch_stats"], both, w_both)  # [2, 2B, A]
                 q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:])
                 v_next = soft_value(q_next.min(0), logp_next, obs_next.action_mask, alpha)
                 y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal, v_next))
@@ -122,7 +135,16 @@ def make_parts(cfg, params_model: Params):
             critics = {"params": optax.apply_updates(r.critic["params"], c_upd), "batch_stats": new_stats}
             # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
             # this minibatch's statistics (the running ones are left as they are; see the module docstring).
-            q_now = q_train(critics["params"], critics["batch_stats"], obs)[0].min(0)
+            if cfg.actor_stats == "running":
+                q_now = jax.vmap(lambda p_, s_: critic.apply({"params": p_, "batch_stats": s_}, obs))(
+                    critics["params"], critics["batch_stats"]).min(0)
+            elif cfg.actor_stats == "joint":
+                q_now = q_train(critics["params"], critics["batch_stats"], both, w_both)[0][:, :b].min(0)
+            else:
+                w_now = None
+                if cfg.norm_weights:
+                    w_now = jax.nn.softmax(actor.apply(r.params, obs, method=actor.logits))
+                q_now = q_train(critics["params"], critics["batch_stats"], obs, w_now)[0].min(0)
             stepped, (a_loss, entropy, h_bar) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs,
                                                                        q_now, alpha)
             delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1, stepped,

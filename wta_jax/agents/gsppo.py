@@ -8,7 +8,9 @@ One update (Algorithm 3):
 3. advantages by GAE, bootstrapped with the EHR's final state (Algorithm 1, line 7);
 4. ``update_epochs`` of PPO-clip over minibatches of whole sequences of length ``seq_len``, re-running the
    GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17);
-5. NPE: each parameter group shrunk towards a fresh initialisation (Algorithm 2).
+5. NPE: each parameter group shrunk towards a fresh initialisation (Algorithm 2);
+6. plasticity diagnostics of the updated network (:mod:`wta_jax.agents.diagnostics`) on ``num_envs`` rows of
+   the rollout: dormant units per layer, the GRU's saturation, effective ranks, parameter norms and change.
 
 The variants differ only in configuration: ``gsppo`` (EHR + NPE), ``ppo`` (no recurrence, no NPE),
 ``ppo-ehr`` (EHR, no NPE) and ``ppo-npe`` (NPE, no EHR).
@@ -28,11 +30,13 @@ import optax
 from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation
+from wta_jax.agents.diagnostics import (COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics,
+                                       tree_norm)
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
 from wta_jax.training.config import TrainConfig
 
-METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef")
+METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef") + DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "entropy", "value_loss")
 
 
@@ -201,19 +205,27 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
                 seq, a, tg = batch
                 grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef)
                 updates, opt_state = tx.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), aux
+                return (optax.apply_updates(params, updates), opt_state), (*aux, tree_norm(grads))
 
             (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), mb)
             return (params, opt_state), aux
 
         key, k_epochs, k_npe = jax.random.split(runner.key, 3)
+        runner_params = runner.params
         (params, opt_state), aux = jax.lax.scan(epoch, (runner.params, opt_state),
                                                 jax.random.split(k_epochs, cfg.update_epochs))
         if cfg.use_npe:
             params = npe(params, init_params(k_npe, runner.obs), cfg.npe_betas)
         runner = runner.replace(params=params, opt_state=opt_state, key=key, update=runner.update + 1)
         n_done = jnp.maximum(traj.done.sum(), 1)
-        actor, critic, entropy, kl = (x.mean() for x in aux)
+        actor, critic, entropy, kl, grad_norm = (x.mean() for x in aux)
+        # Diagnostics of the updated network on one forward pass of num_envs rollout rows, environment e at
+        # step e mod num_steps: episodes have a fixed length, so one step alone would be one unit position.
+        rows = (jnp.arange(n_env) % cfg.num_steps, jnp.arange(n_env))
+        obs_p, h_p, reset_p = jax.tree_util.tree_map(lambda x: x[rows], (traj.obs, traj.h, traj.reset))
+        _, inter = net.apply(params, h_p, obs_p, reset_p, mutable=["intermediates"])
+        diagnostics = {**layer_diagnostics(inter["intermediates"], obs_p, cfg.recurrent),
+                       **parameter_diagnostics(runner_params, params, grad_norm)}
         metrics = {
             "update": runner.update,
             "env_steps": runner.update * cfg.num_steps * n_env,
@@ -222,7 +234,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             "mean_final_J": jnp.where(traj.done, traj.final_J, 0.0).sum() / n_done,
             "feasible_share": jnp.where(traj.done, traj.feasible, False).sum() / n_done,
             "entropy": entropy, "actor_loss": actor, "value_loss": critic, "approx_kl": kl,
-            "lr": lr, "ent_coef": ent_coef,
+            "lr": lr, "ent_coef": ent_coef, **diagnostics,
         }
         return runner, metrics
 

@@ -47,6 +47,7 @@ class MLP(nn.Module):
             x = nn.Dense(f, kernel_init=orthogonal(scale), bias_init=nn.initializers.zeros)(x)
             if not last:
                 x = nn.relu(x)
+                self.sow("intermediates", f"hidden{i}_act", x)  # plasticity diagnostics (a no-op unless collected)
         return x
 
 
@@ -80,13 +81,16 @@ class Encoder(nn.Module):
 
     def embed(self, obs: Observation) -> Embedding:
         unit = nn.relu(self.unit(obs.unit))  # [..., H]
+        self.sow("intermediates", "unit_act", unit)
         # The units still to come, a set per target: masked mean and max over units of a shared embedding.
         lat = nn.relu(self.later(obs.later))  # [..., N, K, H]
         lmask = obs.later[..., :1] > 0  # [..., N, K, 1]
         lat = jnp.where(lmask, lat, 0.0)
+        self.sow("intermediates", "later_act", lat)
         lat_mean = lat.sum(-3) / jnp.maximum(lmask.sum(-3), 1)
         lat_max = lat.max(-3)  # embeddings are >= 0: 0 stands for "none"
         tgt = nn.relu(self.target(jnp.concatenate([obs.targets, lat_mean, lat_max], -1)))  # [..., K, H]
+        self.sow("intermediates", "target_act", tgt)
         opt = self.option(obs.options)  # [..., K, L, H], linear: the scorer adds to it
         tmask = obs.targets[..., -2:-1]  # [..., K, 1] target mask feature
         tgt_pool = (tgt * tmask).sum(-2) / jnp.maximum(tmask.sum(-2), 1.0)
@@ -94,14 +98,19 @@ class Encoder(nn.Module):
         opt_pool = jnp.where(omask, nn.relu(opt), NEG_INF).max(axis=(-3, -2))
         opt_pool = jnp.where(omask.any(axis=(-3, -2)), opt_pool, 0.0)
         x = nn.relu(self.summary(jnp.concatenate([unit, tgt_pool, opt_pool, obs.reserve], -1)))
+        self.sow("intermediates", "summary_act", x)
         return Embedding(unit=unit, targets=tgt, options=opt, x=x)
 
     def memory(self, h: chex.Array, x: chex.Array, reset: chex.Array) -> tuple[chex.Array, chex.Array]:
         """One step of the EHR: ``(h [B, H], x [B, H], reset [B]) -> (h', context [B, H])``."""
         if not self.recurrent:
-            return h, nn.relu(self.ehr_free(x))
+            ctx = nn.relu(self.ehr_free(x))
+            self.sow("intermediates", "context_act", ctx)
+            return h, ctx
         h = jnp.where(reset[..., None], jnp.zeros_like(h), h)  # EHR state reset at episode start
-        return self.ehr(h, x)
+        h, ctx = self.ehr(h, x)
+        self.sow("intermediates", "context_act", ctx)  # the GRU state
+        return h, ctx
 
 
 class ActorCritic(nn.Module):
@@ -158,7 +167,9 @@ class Policy(nn.Module):
         dense = lambda name, bias=False: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
                                                   kernel_init=orthogonal(jnp.sqrt(2.0)))
         x = opt + dense("target_in", True)(tgt)[..., None, :] + dense("context_in")(ctx)[..., None, None, :]
-        score = nn.Dense(1, kernel_init=orthogonal(0.01), name="option_out")(nn.relu(x))[..., 0]
+        hidden = nn.relu(x)
+        self.sow("intermediates", "scorer_act", hidden)
+        score = nn.Dense(1, kernel_init=orthogonal(0.01), name="option_out")(hidden)[..., 0]
         res = MLP((H, 1), final_scale=0.01, name="reserve_scorer")(jnp.concatenate([unit, ctx, reserve], -1))[..., 0]
         return score, res  # [..., K, L], [...]
 
@@ -251,31 +262,37 @@ class OptionQ(nn.Module):
     hidden activation of the head (CrossQ), statistics over the legal options for the option layer."""
 
     hidden: int = 64
-    norm: bool = False
+    norm: str = "none"  # "shared", "separate" or "none"
     brn_warmup: int = 0
     brn_momentum: float = 0.99
 
     @nn.compact
-    def __call__(self, obs: Observation, train: bool = False) -> chex.Array:
+    def __call__(self, obs: Observation, train: bool = False, weights: chex.Array | None = None) -> chex.Array:
         H = self.hidden
         dense = lambda name, bias=True: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
                                                  kernel_init=orthogonal(jnp.sqrt(2.0)))
 
         def act(x, name, mask=None):
-            if self.norm:
+            if self.norm in ("shared", "separate"):
                 x = BatchRenorm(momentum=self.brn_momentum, warmup=self.brn_warmup, name=name)(x, mask, train)
             return nn.relu(x)
 
         emb = Encoder(H, recurrent=False, name="encoder").embed(obs)
         ctx = act(dense("context")(emb.x), "context_norm")
         k, l = emb.options.shape[-3], emb.options.shape[-2]
-        opt_mask = obs.action_mask[..., 1:].reshape(obs.action_mask.shape[:-1] + (k, l))
         x = emb.options + dense("target_in")(emb.targets)[..., None, :] + dense("context_in", False)(ctx)[
             ..., None, None, :]
-        f_opt = nn.Dense(1, name="option_out")(act(x, "option_norm", opt_mask))[..., 0]  # [..., K, L]
-        res = act(dense("reserve_in")(jnp.concatenate([emb.unit, ctx, obs.reserve], -1)), "reserve_norm")
-        f_res = nn.Dense(1, name="reserve_out")(res)[..., 0]
-        f = jnp.concatenate([f_res[..., None], f_opt.reshape(f_opt.shape[:-2] + (k * l,))], -1)
+        x = x.reshape(x.shape[:-3] + (k * l, H))  # [..., K L, H]
+        res = dense("reserve_in")(jnp.concatenate([emb.unit, ctx, obs.reserve], -1))  # [..., H]
+        if self.norm == "shared":
+            # The reserve is one more option of the hidden layer: one set of statistics (over the legal
+            # actions of the batch) and one output layer, so Q(reserve) and Q(option) stay on one scale.
+            both = jnp.concatenate([res[..., None, :], x], -2)  # [..., 1 + K L, H]
+            w = obs.action_mask if weights is None else jnp.where(obs.action_mask, weights, 0.0)
+            return obs.J_now[..., None] - nn.Dense(1, name="option_out")(act(both, "option_norm", w))[..., 0]
+        f_opt = nn.Dense(1, name="option_out")(act(x, "option_norm", obs.action_mask[..., 1:]))[..., 0]
+        f_res = nn.Dense(1, name="reserve_out")(act(res, "reserve_norm"))[..., 0]
+        f = jnp.concatenate([f_res[..., None], f_opt], -1)
         return obs.J_now[..., None] - f
 
 

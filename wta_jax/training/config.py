@@ -217,6 +217,17 @@ class CrossQConfig(SoftConfig):
     brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
                                 "batch normalisation")
     brn_momentum: float = _f(0.99, "momentum of the running statistics")
+    critic_norm: str = _f("shared", "batch renormalisation in the critics: 'shared' (the reserve is one more option "
+                                    "of the normalised hidden layer, one output layer), 'separate' (the reserve "
+                                    "and option layers normalised apart: diverges to all-reserve plans, "
+                                    "experiments/results/crossq_design.md) or 'none' (SAC without target "
+                                    "networks, an ablation)", ["shared", "separate", "none"])
+    norm_weights: bool = _f(False, "statistics of the normalised option layer over the actions of the loss, (s, a) "
+                                   "and (s', a' ~ pi), as CrossQ's (s, a) batches, instead of over every legal "
+                                   "action (150-update runs: learnt, then drifted further than without)")
+    actor_stats: str = _f("batch", "statistics the policy step reads the critics with: 'batch' (the minibatch's "
+                                   "own), 'joint' (the joint batch of current and next observations) or "
+                                   "'running' (inference mode)", ["batch", "joint", "running"])
 
     ALGOS = ("crossq",)
 

@@ -241,12 +241,15 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
               f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%} | {columns[len(BASE_COLUMNS)]} "
               f"{np.mean([r[columns[len(BASE_COLUMNS)]] for r in last]):.3g} | ETA {left / 60:.1f} min", file=stream,
               flush=True)
-    from wta_jax.render import render_curves
+    from wta_jax.render import render_curves, render_diagnostics
 
     seed0 = [r for r in rows if r["seed"] == 0]
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
                   keys=tuple(agents.get(cfg.algo).CURVES),
                   title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
+    if "dormant_unit" in columns:
+        render_diagnostics(seed0, os.path.join(out, "diagnostics.png"),
+                           title=f"{cfg.algo}: plasticity diagnostics (seed 0 of {seeds})")
     # Export every seed; params.msgpack is the seed with the lowest final J over the last tenth of the updates.
     tail = max(1, cfg.updates // 10)
     score = [np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail])
