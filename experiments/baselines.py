@@ -4,10 +4,12 @@ plans on held-out s1 sets of the training map (Helsinki, seed 999) and of a map 
     python experiments/baselines.py                                  # the issue's budget: 4,300,800 steps, 3 seeds
     python experiments/baselines.py --env-steps 1792000 --seeds 3    # what one session's CPU allowed
 
-Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be added to a finished study and an
-interrupted one resumes); its folder is ``checkpoints/baselines/<algo>_<env_steps>_seed<S>``. Writes ``experiments/results/baselines.json`` and
-``baselines.md``: per policy and set, greedy plans with and without the cover guard (feasible share, mean gap
-to the exact optimum), beside the shipped GSPPO policy and the myopic greedy heuristic.
+Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be added to a finished study and
+an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``; ``--algos``
+also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
+default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
+with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
+policy, AGA and the myopic greedy heuristic.
 """
 from __future__ import annotations
 
@@ -120,15 +122,18 @@ def main(argv=None):
         json.dump(results, fh, indent=2)
     cmd = (f"`python experiments/baselines.py --env-steps {args.env_steps} --seeds {args.seeds} --algos "
            f"{' '.join(args.algos)}`")
-    lines = [f"Greedy plans (cover guard on; feasible share without it in brackets), {args.count} held-out s1 scenarios per "
-             f"map, gap to the exact optimum. Every algorithm trained {args.env_steps:,} env steps per seed, "
-             f"{args.seeds} seeds, on the 1,000-scenario Helsinki training set ({cmd}); mean +- std over seeds.",
+    plural = "s" if args.seeds > 1 else ""
+    lines = [f"Greedy plans (cover guard on; feasible share without it in brackets), {args.count} held-out s1 "
+             f"scenarios per map, gap to the exact optimum. Every algorithm trained {args.env_steps:,} env steps per "
+             f"seed (GSPPO and PPO: rounded up to whole updates), {args.seeds} seed{plural}, on the 1,000-scenario "
+             f"Helsinki training set ({cmd}); mean +- std over seeds.",
              "", "| algorithm | Helsinki feasible (unguarded) | Helsinki mean gap | Zug feasible (unguarded) | "
              "Zug mean gap | wall time per seed |", "| --- | --- | --- | --- | --- | --- |"]
     for label in ("myopic greedy heuristic", "AGA (wta solve --method ga)"):
         h, z = results["sets"]["helsinki"][label], results["sets"]["zug"][label]
         lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "
-                     f"{100 * z['mean_gap']:.2f} % | {h['seconds'] / args.count * 1e3:.1f} ms per scenario |")
+                     f"{100 * z['mean_gap']:.2f} % | solves in {h['seconds'] / args.count * 1e3:.1f} ms per scenario "
+                     f"(compiling included) |")
     for algo, by_set in results["summary"].items():
         h, z = by_set["helsinki"], by_set["zug"]
         wall = np.mean([results["runs"][f"{algo} seed {s}"]["seconds"] for s in seeds_of[algo]]) / 60

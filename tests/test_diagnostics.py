@@ -1,6 +1,8 @@
 """Plasticity diagnostics against NumPy on small fixed arrays, and their columns in a training run."""
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -74,7 +76,7 @@ def test_gsppo_logs_the_diagnostics_every_update(zug_env):
     for algo in ("gsppo", "ppo"):
         cfg = TrainConfig(algo=algo, num_envs=16, updates=2, num_steps=14, seq_len=7, num_minibatches=2,
                           update_epochs=1, hidden=16)
-        _, m = jax.jit(gsppo.make_train(cfg, p))(jax.random.PRNGKey(0), data)
+        runner, m = jax.jit(gsppo.make_train(cfg, p))(jax.random.PRNGKey(0), data)
         for col in D.COLUMNS:
             x = np.asarray(m[col])
             assert x.shape == (2,) and np.isfinite(x).all(), col
@@ -84,3 +86,12 @@ def test_gsppo_logs_the_diagnostics_every_update(zug_env):
         assert (np.asarray(m["change_encoder"]) > 0).all() and (np.asarray(m["grad_norm"]) > 0).all()
         if algo == "ppo":  # a feed-forward network has no GRU to saturate
             np.testing.assert_array_equal(np.asarray(m["saturated_gru"]), 0.0)
+            continue
+        # They only read the update: without them the run is the same, and their columns are NaN.
+        off = dataclasses.replace(cfg, diagnostics=False)
+        runner_off, m_off = jax.jit(gsppo.make_train(off, p))(jax.random.PRNGKey(0), data)
+        for x, y in zip(jax.tree_util.tree_leaves(runner.params), jax.tree_util.tree_leaves(runner_off.params)):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        for col in ("mean_final_J", "entropy", "value_loss"):
+            np.testing.assert_array_equal(np.asarray(m[col]), np.asarray(m_off[col]))
+        assert np.isnan(np.asarray(m_off["dormant_unit"])).all()

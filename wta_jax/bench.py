@@ -276,6 +276,51 @@ def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repe
     return out
 
 
+def bench_diagnostics(seed: int, algos=("gsppo", "ppo"), env_counts=(256, 1024), updates: int = 2,
+                      repeats: int = 5) -> dict:
+    """The cost of the plasticity diagnostics: each algorithm's update with them on and off, the timed chunks
+    of the two alternating (so both see the same machine load), the fastest of ``repeats`` each."""
+    d = _bench_set("s1", 100, seed)
+    import dataclasses
+
+    import jax
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.training.config import config_class
+    from wta_jax.training.driver import Trainer
+
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    out = {"device": str(jax.devices()[0]), "runs": []}
+    for algo in algos:
+        for e in env_counts:
+            cfg = config_class(algo)(algo=algo, num_envs=e, updates=updates)
+            trainers = {on: Trainer(dataclasses.replace(cfg, diagnostics=on), p, data, seeds=1, seed=seed,
+                                    chunk=updates) for on in (True, False)}
+            runners = {}
+            for on, t in trainers.items():  # compile both first
+                runners[on], m = t.run_chunk(t.init())
+                jax.block_until_ready(m)
+            times = {True: [], False: []}
+            for _ in range(repeats):
+                for on, t in trainers.items():
+                    t1 = time.perf_counter()
+                    runners[on], m = t.run_chunk(runners[on])
+                    jax.block_until_ready(m)
+                    times[on].append(time.perf_counter() - t1)
+            steps = cfg.env_steps_per_update(int(data.scen.unit_type.shape[1])) * updates
+            row = {"algo": algo, "num_envs": e, "env_steps_per_second_on": steps / min(times[True]),
+                   "env_steps_per_second_off": steps / min(times[False])}
+            row["cost_share"] = 1 - row["env_steps_per_second_on"] / row["env_steps_per_second_off"]
+            out["runs"].append(row)
+            print(f"{algo:8s} num_envs {e:5d}: {row['env_steps_per_second_on']:9,.0f} env steps/s with the "
+                  f"diagnostics, {row['env_steps_per_second_off']:9,.0f} without ({100 * row['cost_share']:+.1f} %)",
+                  flush=True)
+    return out
+
+
 def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
     :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.

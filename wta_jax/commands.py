@@ -14,7 +14,8 @@ from wta_jax.training.config import ALGOS, CONFIGS, TrainConfig, config_class
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
-    what: str = _f("prep", "what to measure (train includes plan)", ["prep", "model", "train", "plan"])
+    what: str = _f("prep", "what to measure (train includes plan; diagnostics: gsppo and ppo updates with the "
+                           "plasticity diagnostics on and off)", ["prep", "model", "train", "plan", "diagnostics"])
     algo: str = _f("gsppo", "with --what train: gsppo (its full figures, then planning), another algorithm, or "
                             "all (the seven algorithms at 256 and 1,024 environments)",
                    ["all", *ALGOS])
@@ -34,6 +35,8 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
         res = bench.bench_model(cfg.count, cfg.seed)
     elif cfg.what == "plan":
         res = bench.bench_plan(cfg.seed)
+    elif cfg.what == "diagnostics":
+        res = bench.bench_diagnostics(cfg.seed)
     elif cfg.algo == "gsppo":
         res = bench.bench_train(cfg.seed)
     else:

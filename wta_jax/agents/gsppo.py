@@ -9,7 +9,7 @@ One update (Algorithm 3):
 4. ``update_epochs`` of PPO-clip over minibatches of whole sequences of length ``seq_len``, re-running the
    GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17);
 5. NPE: each parameter group shrunk towards a fresh initialisation (Algorithm 2);
-6. plasticity diagnostics of the updated network (:mod:`wta_jax.agents.diagnostics`) on ``num_envs`` rows of
+6. plasticity diagnostics of the updated network (:mod:`wta_jax.agents.diagnostics`) on up to 256 rows of
    the rollout: dormant units per layer, the GRU's saturation, effective ranks, parameter norms and change.
 
 The variants differ only in configuration: ``gsppo`` (EHR + NPE), ``ppo`` (no recurrence, no NPE),
@@ -219,13 +219,17 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         runner = runner.replace(params=params, opt_state=opt_state, key=key, update=runner.update + 1)
         n_done = jnp.maximum(traj.done.sum(), 1)
         actor, critic, entropy, kl, grad_norm = (x.mean() for x in aux)
-        # Diagnostics of the updated network on one forward pass of num_envs rollout rows, environment e at
+        # Diagnostics of the updated network on one forward pass of `probe` rollout rows, environment e at
         # step e mod num_steps: episodes have a fixed length, so one step alone would be one unit position.
-        rows = (jnp.arange(n_env) % cfg.num_steps, jnp.arange(n_env))
-        obs_p, h_p, reset_p = jax.tree_util.tree_map(lambda x: x[rows], (traj.obs, traj.h, traj.reset))
-        _, inter = net.apply(params, h_p, obs_p, reset_p, mutable=["intermediates"])
-        diagnostics = {**layer_diagnostics(inter["intermediates"], obs_p, cfg.recurrent),
-                       **parameter_diagnostics(runner_params, params, grad_norm)}
+        if cfg.diagnostics:
+            probe = min(n_env, max(256, 4 * cfg.hidden))  # wider than the features (for srank), capped (cost)
+            rows = (jnp.arange(probe) % cfg.num_steps, jnp.arange(probe))
+            obs_p, h_p, reset_p = jax.tree_util.tree_map(lambda x: x[rows], (traj.obs, traj.h, traj.reset))
+            _, inter = net.apply(params, h_p, obs_p, reset_p, mutable=["intermediates"])
+            diagnostics = {**layer_diagnostics(inter["intermediates"], obs_p, cfg.recurrent),
+                           **parameter_diagnostics(runner_params, params, grad_norm)}
+        else:
+            diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
         metrics = {
             "update": runner.update,
             "env_steps": runner.update * cfg.num_steps * n_env,

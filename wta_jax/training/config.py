@@ -92,6 +92,8 @@ class TrainConfig(CommonConfig):
     npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
     npe_policy: float = _f(1e-3, "NPE beta of the policy head")
     npe_value: float = _f(1e-3, "NPE beta of the value head")
+    diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
+                                 "off: their columns hold NaN)")
 
     ALGOS = ON_POLICY
 
@@ -155,6 +157,8 @@ class RainbowConfig(ReplayConfig):
     """Rainbow DQN (wta_jax.agents.rainbow)."""
 
     algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
+                            "(1.79 M env steps) took 14.7 min on this 2-core CPU, 2,000 would pass 20 min")
     lr: float = _f(1e-3, "learning rate (Adam); 1,000-update runs: lr 1e-3 with sigma 0.1 gave 5.18 %, the 150-update "
                          "tuning's winner (3e-4, 0.5) 9.95 % (experiments/results/baselines*.md)")
     adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
