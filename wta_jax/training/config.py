@@ -216,6 +216,8 @@ class CrossQConfig(SoftConfig):
     """CrossQ adapted to discrete actions (wta_jax.agents.crossq)."""
 
     algo: str = _f("crossq", ALGO_HELP, list(ALGOS))
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
+                            "(1.79 M env steps) took 15.4 min on this 2-core CPU with other jobs running")
     adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
     policy_delay: int = _f(3, "critic steps per policy and temperature step")
     brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
