@@ -62,8 +62,6 @@ def test_saturated_share_and_norms():
     h = np.tile(np.array([[0.999, -0.995, 0.5, 0.1]], np.float32), (5, 1))
     h[0, 1] = -0.2  # unit 1's mean |h| drops below 0.99
     np.testing.assert_allclose(float(D.saturated_share(jnp.asarray(h))), 0.25)
-    tree = {"a": jnp.ones((2, 2)), "b": {"c": jnp.full((3,), 2.0)}}
-    np.testing.assert_allclose(float(D.tree_norm(tree)), np.sqrt(4 + 12))
     before = {"params": {"encoder": {"w": jnp.zeros(3)}, "policy": {"w": jnp.ones(2)}, "value": {"w": jnp.ones(1)}}}
     after = jax.tree_util.tree_map(lambda x: x + 1.0, before)
     out = D.parameter_diagnostics(before, after, jnp.asarray(3.0))

@@ -178,20 +178,27 @@ def matmul_rate(n: int = 2048) -> float:
     return 2.0 * n ** 3 / _timeit(f, a, repeat=5)
 
 
-def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, repeats: int = 3) -> dict:
-    """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size: the
-    best of ``repeats`` timed chunks of ``updates`` updates after a compiled first chunk."""
-    d = _bench_set("s1", 100, seed)  # before JAX starts (forked workers)
-    import jax
-
+def _bench_env_data(seed: int):
+    """``(params, EnvData)`` of the 100-scenario s1 bench set (the set is built before JAX starts: forked
+    workers)."""
+    d = _bench_set("s1", 100, seed)
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
+
+    p = set_params(d)
+    return p, make_env_data(scenarios_from_set(d), p)
+
+
+def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, repeats: int = 3) -> dict:
+    """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size: the
+    best of ``repeats`` timed chunks of ``updates`` updates after a compiled first chunk."""
+    p, data = _bench_env_data(seed)
+    import jax
+
     from wta_jax.training.driver import Trainer
     from wta_jax.agents.gsppo import TrainConfig
 
-    p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
     rate = matmul_rate()
     out = {"device": str(jax.devices()[0]), "matmul_flops": rate, "runs": []}
     print(f"float32 matmul rate: {rate / 1e9:.1f} GFLOP/s ({jax.devices()[0]})")
@@ -228,19 +235,14 @@ def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repe
     buffer, gradient steps; off-policy ones past their warm-up), gradient steps per env step, the first chunk's
     extra time (compiling, mostly) and the process's peak memory so far (it only grows: read each row as
     "at most")."""
-    d = _bench_set("s1", 100, seed)  # before JAX starts (forked workers)
+    p, data = _bench_env_data(seed)
     import dataclasses
 
     import jax
 
-    from wta_jax.env import make_env_data
-    from wta_jax.io import set_params
-    from wta_jax.model import scenarios_from_set
     from wta_jax.training.config import ReplayConfig, config_class
     from wta_jax.training.driver import Trainer
 
-    p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
     n_units = int(data.scen.unit_type.shape[1])
     out = {"device": str(jax.devices()[0]), "runs": []}
     for algo in algos:
@@ -280,19 +282,14 @@ def bench_diagnostics(seed: int, algos=("gsppo", "ppo"), env_counts=(256, 1024),
                       repeats: int = 5) -> dict:
     """The cost of the plasticity diagnostics: each algorithm's update with them on and off, the timed chunks
     of the two alternating (so both see the same machine load), the fastest of ``repeats`` each."""
-    d = _bench_set("s1", 100, seed)
+    p, data = _bench_env_data(seed)
     import dataclasses
 
     import jax
 
-    from wta_jax.env import make_env_data
-    from wta_jax.io import set_params
-    from wta_jax.model import scenarios_from_set
     from wta_jax.training.config import config_class
     from wta_jax.training.driver import Trainer
 
-    p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
     out = {"device": str(jax.devices()[0]), "runs": []}
     for algo in algos:
         for e in env_counts:

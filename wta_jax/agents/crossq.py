@@ -88,11 +88,12 @@ def make_parts(cfg, params_model: Params):
                            buffer=strong(buffer.init(example_transition(env.N))), key=key,
                            update=jnp.zeros((), jnp.int32))
 
-    def q_train(params, stats, obs, weights=None):
-        """Training mode: ``Q [2, B, A]`` and the twins' new batch statistics."""
+    def q_train(params, stats, obs, weights=None, train=True):
+        """``Q [2, B, A]`` of the twins and their new batch statistics: training mode (the batch's statistics,
+        the running ones updated) or inference mode (``train=False``: the running statistics, unchanged)."""
         def one(p, s):
-            if cfg.critic_norm == "none":
-                return critic.apply({"params": p}, obs), {"batch_stats": s}
+            if cfg.critic_norm == "none" or not train:
+                return critic.apply({"params": p, "batch_stats": s}, obs), {"batch_stats": s}
             return critic.apply({"params": p, "batch_stats": s}, obs, train=True, weights=weights,
                                 mutable=["batch_stats"])
 
@@ -136,8 +137,7 @@ def make_parts(cfg, params_model: Params):
             # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
             # this minibatch's statistics (the running ones are left as they are; see the module docstring).
             if cfg.actor_stats == "running":
-                q_now = jax.vmap(lambda p_, s_: critic.apply({"params": p_, "batch_stats": s_}, obs))(
-                    critics["params"], critics["batch_stats"]).min(0)
+                q_now = q_train(critics["params"], critics["batch_stats"], obs, train=False)[0].min(0)
             elif cfg.actor_stats == "joint":
                 q_now = q_train(critics["params"], critics["batch_stats"], both, w_both)[0][:, :b].min(0)
             else:

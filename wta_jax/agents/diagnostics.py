@@ -6,7 +6,8 @@
   average over the batch;
 * :func:`srank` -- effective rank (Kumar et al. 2021): the fewest singular values of the feature matrix
   ``[B, F]`` holding ``1 - delta`` of their sum (``delta = 0.01``); meaningful when ``B >= F``;
-* :func:`group_norms` -- the L2 norm of each parameter group (a tree of arrays per group).
+* :func:`parameter_diagnostics` -- the norm of each parameter group, of its change over an update, and the
+  gradient norm.
 
 Every function takes activations ``h [..., F]`` (any leading batch axes, flattened) and optional weights
 ``w [...]`` of the entries that count (padding and illegal options weigh 0), and returns a scalar, so they
@@ -22,6 +23,9 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
+import optax
+
+from wta_jax.agents.networks import GROUPS, param_groups
 
 DORMANT_TAU = 0.025
 SATURATION = 0.99
@@ -64,16 +68,6 @@ def srank(h: chex.Array, w: chex.Array | None = None, delta: float = SRANK_DELTA
     return jnp.sum(jnp.cumsum(s) / total < 1.0 - delta) + 1
 
 
-def tree_norm(tree) -> chex.Array:
-    """The L2 norm of every leaf of a tree together."""
-    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
-
-
-def group_norms(groups: dict) -> dict:
-    """``{group: L2 norm}`` of a dict of parameter subtrees."""
-    return {g: tree_norm(t) for g, t in groups.items()}
-
-
 # The layers of the option encoder and its heads that are diagnosed, as (metrics name, path in the
 # ``intermediates`` collection, weights of the entries that count: a function of the observation or None).
 def _later_mask(obs):
@@ -94,10 +88,9 @@ LAYERS = (("unit", ("encoder", "unit_act"), None), ("later", ("encoder", "later_
           ("context", ("encoder", "context_act"), None), ("scorer", ("policy", "scorer_act"), _option_mask),
           ("reserve", ("policy", "reserve_scorer", "hidden0_act"), None),
           ("value", ("value", "hidden0_act"), None))
-GROUP_NAMES = ("encoder", "policy", "value")
 COLUMNS = (tuple(f"dormant_{name}" for name, _, _ in LAYERS)
            + ("saturated_gru", "srank_context", "srank_summary")
-           + tuple(f"norm_{g}" for g in GROUP_NAMES) + tuple(f"change_{g}" for g in GROUP_NAMES) + ("grad_norm",))
+           + tuple(f"norm_{g}" for g in GROUPS) + tuple(f"change_{g}" for g in GROUPS) + ("grad_norm",))
 
 
 def _lookup(tree, path):
@@ -124,8 +117,8 @@ def layer_diagnostics(intermediates: dict, obs, recurrent: bool) -> dict:
 def parameter_diagnostics(before, after, grad_norm: chex.Array) -> dict:
     """Norms of each parameter group after the update, of its change over the update, and the mean gradient
     norm of its gradient steps (``before``, ``after``: the network's parameters, groups under ``params``)."""
-    out = {f"norm_{g}": tree_norm(after["params"][g]) for g in GROUP_NAMES}
-    delta = jax.tree_util.tree_map(lambda a, b: a - b, after["params"], before["params"])
-    out.update({f"change_{g}": tree_norm(delta[g]) for g in GROUP_NAMES})
+    delta = jax.tree_util.tree_map(lambda a, b: a - b, after, before)
+    out = {f"norm_{g}": optax.tree.norm(t) for g, t in param_groups(after).items()}
+    out.update({f"change_{g}": optax.tree.norm(t) for g, t in param_groups(delta).items()})
     out["grad_norm"] = grad_norm
     return out

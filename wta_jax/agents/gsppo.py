@@ -30,8 +30,7 @@ import optax
 from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation
-from wta_jax.agents.diagnostics import (COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics,
-                                       tree_norm)
+from wta_jax.agents.diagnostics import COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
 from wta_jax.training.config import TrainConfig
@@ -205,7 +204,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
                 seq, a, tg = batch
                 grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef)
                 updates, opt_state = tx.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), (*aux, tree_norm(grads))
+                return (optax.apply_updates(params, updates), opt_state), (*aux, optax.tree.norm(grads))
 
             (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), mb)
             return (params, opt_state), aux
