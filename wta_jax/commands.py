@@ -127,6 +127,9 @@ class TrainCommand:
     resume: bool = _f(False, "continue from the last checkpoint in --out")
     chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
     distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
+    optima: str = _f("auto", "exact optima of the training scenarios, for the normalised_reward column of "
+                             "metrics.csv: auto (solved once where the exact solver handles the set, cached "
+                             "beside it as <set>.optima.npz), off (the column holds NaN)", ["auto", "off"])
 
     union_configs = CONFIGS  # every algorithm's config fields are --options of `wta train` too
 
@@ -147,6 +150,23 @@ def training_data(sets: list[dict]) -> dict:
     out = pad_scenarios(sets)
     out["params_json"] = sets[0]["params_json"]
     return out
+
+
+def training_optima(set_paths: list[str]):
+    """``J* [S]`` of the training scenarios in :func:`training_data`'s order, or ``None`` where some set is
+    beyond the exact solver (:func:`wta_jax.solvers.set_optima`)."""
+    import numpy as np
+
+    from wta_jax.solvers import set_optima
+
+    parts = []
+    for path in set_paths:
+        J_opt = set_optima(path)
+        if J_opt is None:
+            print(f"train: {path} is beyond the exact solver; normalised_reward stays NaN", flush=True)
+            return None
+        parts.append(J_opt)
+    return np.concatenate(parts)
 
 
 def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
@@ -198,7 +218,9 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     params = set_params(data)
     record["train_set"] = os.path.abspath(set_paths[0]) if len(set_paths) == 1 else [os.path.abspath(path) for path
                                                                                       in set_paths]
-    env_data = make_env_data(scenarios_from_set(data), params)
+    J_opt = training_optima(set_paths) if cfg.optima == "auto" else None
+    record["optima"] = "exact, per training scenario" if J_opt is not None else "none"
+    env_data = make_env_data(scenarios_from_set(data), params, J_opt)
     summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
                         resume=cfg.resume, record=record)
     print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "

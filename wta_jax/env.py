@@ -51,6 +51,7 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from wta_jax.model import (FEASIBLE_TOL, Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
@@ -93,12 +94,14 @@ class StepInfo(NamedTuple):
 
 @struct.dataclass
 class EnvData:
-    """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``), and
-    the step-independent part of the ``later`` observation (:func:`later_table`, ``[S, N, K, F]``)."""
+    """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``), the
+    step-independent part of the ``later`` observation (:func:`later_table`, ``[S, N, K, F]``) and each
+    scenario's exact optimum ``J_opt [S]`` where known (NaN elsewhere; for :func:`normalised_reward`)."""
 
     scen: Scenario
     der: Derived
     later: chex.Array
+    J_opt: chex.Array
 
     @property
     def num_scenarios(self) -> int:
@@ -298,8 +301,31 @@ def initial_J(params: Params, scen: Scenario) -> chex.Array:
     return params.lam * params.z_min * jnp.sum(scen.target_mask.astype(jnp.float32))
 
 
-def make_env_data(scen: Scenario, params: Params) -> EnvData:
+def make_env_data(scen: Scenario, params: Params, J_opt=None) -> EnvData:
+    """The set on the device; ``J_opt [S]``: the scenarios' exact optima (NaN or inf where unknown or where
+    no feasible plan exists; default: none known)."""
     from wta_jax.model import derive_set
 
+    s = scen.unit_type.shape[0]
+    if J_opt is None:
+        J_opt = np.full(s, np.nan, np.float32)
+    J_opt = np.asarray(J_opt, np.float32)
+    if J_opt.shape != (s,):
+        raise ValueError(f"J_opt must hold one optimum per scenario, shape ({s},); got {J_opt.shape}")
+    J_opt = np.where(np.isfinite(J_opt) & (J_opt > 0), J_opt, np.nan).astype(np.float32)
     der = derive_set(scen, params)
-    return EnvData(scen=scen, der=der, later=jax.jit(jax.vmap(later_table))(scen, der))
+    return EnvData(scen=scen, der=der, later=jax.jit(jax.vmap(later_table))(scen, der), J_opt=jnp.asarray(J_opt))
+
+
+def normalised_reward(data: EnvData, index: chex.Array, final_J: chex.Array) -> chex.Array:
+    """The paper's normalised reward of finished episodes, ``-(J / J* - 1)``: 0 at the optimum, negative above
+    it (an infeasible plan's ``J`` holds its violation penalty). NaN where the scenario's ``J*`` is unknown.
+    Shapes: ``index``, ``final_J`` ``[...]`` alike."""
+    return 1.0 - final_J / data.J_opt[index]
+
+
+def mean_where(x: chex.Array, where: chex.Array) -> chex.Array:
+    """Mean of ``x`` over the entries where ``where`` holds and ``x`` is not NaN; NaN when there are none."""
+    ok = where & ~jnp.isnan(x)
+    n = ok.sum()
+    return jnp.where(n > 0, jnp.where(ok, x, 0.0).sum() / jnp.maximum(n, 1), jnp.nan)

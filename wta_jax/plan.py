@@ -186,7 +186,7 @@ def reorder_units(data: EnvData, index: chex.Array, perm: chex.Array) -> EnvData
         return tree.replace(**out)
 
     return EnvData(scen=take(data.scen, _UNIT_AXIS["scen"]), der=take(data.der, _UNIT_AXIS["der"]),
-                   later=jax.vmap(lambda a, p_: a[p_])(data.later[index], perm))
+                   later=jax.vmap(lambda a, p_: a[p_])(data.later[index], perm), J_opt=data.J_opt[index])
 
 
 def _to_set_order(x: chex.Array, perm: chex.Array) -> chex.Array:

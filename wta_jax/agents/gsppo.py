@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from wta_jax.env import AssignmentEnv, EnvData, Observation
+from wta_jax.env import AssignmentEnv, EnvData, Observation, mean_where, normalised_reward
 from wta_jax.agents.diagnostics import COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
@@ -50,6 +50,7 @@ class Transition(NamedTuple):
     done: chex.Array
     final_J: chex.Array  # J of the final plan where done
     feasible: chex.Array
+    normalised_reward: chex.Array  # -(J / J* - 1) of the final plan where done (NaN: J* unknown)
 
 
 @struct.dataclass
@@ -171,7 +172,8 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             obs = jax.vmap(env.observe)(state)  # auto-reset: one observation, of the state kept
             ep_return = r.ep_return + reward
             t = Transition(obs=r.obs, h=r.h, reset=r.last_done, action=action, log_prob=log_prob, value=value,
-                           reward=reward, done=done, final_J=info.figures.J, feasible=info.figures.feasible)
+                           reward=reward, done=done, final_J=info.figures.J, feasible=info.figures.feasible,
+                           normalised_reward=normalised_reward(data, info.index, info.figures.J))
             r = r.replace(env_state=state, obs=obs, h=h, last_done=done,
                           ep_return=jnp.where(done, 0.0, ep_return), key=key)
             return r, (t, jnp.where(done, ep_return, 0.0))
@@ -236,6 +238,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             "mean_return": ep_returns.sum() / n_done,
             "mean_final_J": jnp.where(traj.done, traj.final_J, 0.0).sum() / n_done,
             "feasible_share": jnp.where(traj.done, traj.feasible, False).sum() / n_done,
+            "normalised_reward": mean_where(traj.normalised_reward, traj.done),
             "entropy": entropy, "actor_loss": actor, "value_loss": critic, "approx_kl": kl,
             "lr": lr, "ent_coef": ent_coef, **diagnostics,
         }

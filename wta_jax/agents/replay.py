@@ -32,7 +32,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from wta_jax.env import AssignmentEnv, Observation, State
+from wta_jax.env import AssignmentEnv, Observation, State, mean_where, normalised_reward
 
 
 class Compact(NamedTuple):
@@ -57,11 +57,13 @@ class Transition(NamedTuple):
 
 
 class EpisodeStats(NamedTuple):
-    """Of the ``E`` episodes an update ran: return, final ``J`` (MODEL.md's) and feasibility, ``[E]`` each."""
+    """Of the ``E`` episodes an update ran, ``[E]`` each: return, final ``J`` (MODEL.md's), feasibility and the
+    normalised reward ``-(J / J* - 1)`` (NaN where the set holds no optimum)."""
 
     ret: chex.Array
     final_J: chex.Array
     feasible: chex.Array
+    normalised_reward: chex.Array
 
 
 def compact(state: State) -> Compact:
@@ -120,7 +122,8 @@ def collect_episodes(env: AssignmentEnv, act: Callable, key: chex.PRNGKey, index
                        terminal=jnp.broadcast_to(terminal[:, None], (env.N, e)), next_state=nxt)
     flat = jax.tree_util.tree_map(lambda x: x.reshape((env.N * e,) + x.shape[2:]), trans)
     last = jax.tree_util.tree_map(lambda x: x[-1], figs)
-    stats = EpisodeStats(ret=rewards.sum(0), final_J=last.J, feasible=last.feasible)
+    stats = EpisodeStats(ret=rewards.sum(0), final_J=last.J, feasible=last.feasible,
+                         normalised_reward=normalised_reward(env.data, index, last.J))
     return flat, stats, (actions, masks)
 
 
@@ -176,7 +179,8 @@ def episode_metrics(update: chex.Array, steps_per_update: int, stats: EpisodeSta
     """The columns every off-policy algorithm logs first, from the update's episodes."""
     return {"update": update, "env_steps": update * steps_per_update, "episodes": jnp.asarray(stats.ret.shape[0]),
             "mean_return": stats.ret.mean(), "mean_final_J": stats.final_J.mean(),
-            "feasible_share": stats.feasible.mean().astype(jnp.float32)}
+            "feasible_share": stats.feasible.mean().astype(jnp.float32),
+            "normalised_reward": mean_where(stats.normalised_reward, jnp.ones_like(stats.feasible))}
 
 
 def strong(tree):

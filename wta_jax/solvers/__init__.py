@@ -94,3 +94,52 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
     target, path = np.concatenate(ts), np.concatenate(qs)
     fig = cost_set(data.scen, data.der, p, jnp.asarray(target), jnp.asarray(path))
     return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
+
+
+def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
+    """The exact optimum ``J* [S]`` of every scenario of the set file ``set_path`` (NaN where none is feasible),
+    or ``None`` where the set is beyond the exact solver (more than ``MAX_UNITS`` units).
+
+    Computed once and cached beside the set as ``<set>.optima.npz``, keyed by the set file's SHA-256 (a set
+    rewritten under the same name is solved anew); the cache is written to a temporary file, then renamed.
+    """
+    import hashlib
+    import io as _io
+    import os
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import atomic_write_bytes, load_set, set_params
+    from wta_jax.model import scenarios_from_set
+
+    with open(set_path, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()
+    cache = os.path.splitext(set_path)[0] + ".optima.npz"
+    if os.path.exists(cache):
+        try:
+            with np.load(cache, allow_pickle=False) as z:
+                if str(z["set_sha256"]) == digest:
+                    return z["J_opt"].astype(np.float32)
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable or foreign: solve anew and overwrite
+    d = load_set(set_path)
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    if int(np.asarray(data.scen.unit_mask).sum(axis=1).max()) > MAX_UNITS:
+        return None
+    s_count = data.num_scenarios
+    J_opt = np.full(s_count, np.nan, np.float32)
+    bar = None
+    if progress:
+        from preprocessing.progress import Progress
+
+        bar = Progress(s_count, f"exact optima of {os.path.basename(set_path)}", unit="scen")
+    for s in range(s_count):
+        res = solve_exact(_numpy_scenario(data, s), p)
+        if res is not None:
+            J_opt[s] = res[2]
+        if bar is not None:
+            bar.update()
+    buf = _io.BytesIO()
+    np.savez(buf, J_opt=J_opt, set_sha256=np.asarray(digest))
+    atomic_write_bytes(cache, buf.getvalue())
+    return J_opt

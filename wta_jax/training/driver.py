@@ -32,7 +32,8 @@ from wta_jax import agents
 from wta_jax.training.config import CommonConfig
 
 # The columns of every algorithm's metrics.csv; each algorithm adds its own (its module's METRICS).
-BASE_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share")
+BASE_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share",
+                "normalised_reward")
 INT_COLUMNS = ("seed", "update", "env_steps", "episodes")
 # The runner fields that hold one entry per environment (sharded over devices); the rest is replicated.
 ENV_FIELDS = {"env_state", "obs", "h", "last_done", "ep_return"}
@@ -111,6 +112,12 @@ class Trainer:
 
     def run_chunk(self, runner) -> tuple[object, dict]:
         return self._chunk(runner, self.data)
+
+
+def _normalised(last: list[dict]) -> str:
+    """The progress line's normalised reward, where the set holds optima."""
+    x = [r["normalised_reward"] for r in last if np.isfinite(r["normalised_reward"])]
+    return f" | normalised reward {np.mean(x):.4f}" if x else ""
 
 
 # --------------------------------------------------------------------------------------------- checkpoints
@@ -238,14 +245,16 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         left = (cfg.updates - done_updates) / trainer.chunk * dt
         print(f"update {done_updates}/{cfg.updates} | {rate:,.0f} env steps/s | mean return "
               f"{np.mean([r['mean_return'] for r in last]):.4f} | final J {np.mean([r['mean_final_J'] for r in last]):.4f}"
-              f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%} | {columns[len(BASE_COLUMNS)]} "
+              f" | feasible {np.mean([r['feasible_share'] for r in last]):.1%}{_normalised(last)} | "
+              f"{columns[len(BASE_COLUMNS)]} "
               f"{np.mean([r[columns[len(BASE_COLUMNS)]] for r in last]):.3g} | ETA {left / 60:.1f} min", file=stream,
               flush=True)
     from wta_jax.render import render_curves, render_diagnostics
 
     seed0 = [r for r in rows if r["seed"] == 0]
+    known = any(np.isfinite(r["normalised_reward"]) for r in seed0)  # the set holds optima
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
-                  keys=tuple(agents.get(cfg.algo).CURVES),
+                  keys=tuple(agents.get(cfg.algo).CURVES) + (("normalised_reward",) if known else ()),
                   title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
     if "dormant_unit" in columns:
         render_diagnostics(seed0, os.path.join(out, "diagnostics.png"),
