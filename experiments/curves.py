@@ -1,0 +1,131 @@
+"""Figs 5-10 of the paper: learning curves on s1, s2, s3 of the RL algorithms (``--figure comparison``: GSPPO,
+PPO, Rainbow DQN, SAC, CrossQ; Figs 5-7) and of the ablation (``--figure ablation``: gsppo, ppo-ehr, ppo-npe,
+ppo; Figs 8-10).
+
+Every algorithm trains the budget's seeds (vmapped in one program) for the same environment steps per seed on
+the family's 1,000-scenario training set. The y axis is the paper's normalised reward ``-(J / J* - 1)`` of the
+episodes finished in each update (``normalised_reward`` of ``metrics.csv``, ``J*`` the exact optimum of each
+training scenario; 0 is the best possible; an infeasible plan's ``J`` carries its violation penalty), the mean
+over seeds with a 95 % bootstrap band over seeds. Beside the curve: each seed's exported policy planned greedily
+on the family's held-out scenarios (bundled map, seed 999), gap to the exact optimum.
+
+Writes ``<results>/fig<N>_<figure>_<family>.json``, ``.md`` and ``.png``; runs already trained are reused (the
+two figures share their gsppo and ppo runs).
+
+    python -m experiments curves --budget full --families s1 s2 s3
+    python experiments/curves.py --figure ablation --families s1 --budget quick
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from experiments import suite  # noqa: E402
+
+TAIL = 0.1  # the share of the last updates whose normalised reward is the run's final figure
+
+
+def artefact_name(figure: str, family: str) -> str:
+    return f"fig{suite.FIGURE_OF[figure, family]}_{figure}_{family}"
+
+
+def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str, ...]) -> dict:
+    set_path = suite.training_set(family, budget)
+    runs = {a: suite.train(a, set_path, suite.run_folder(budget, family, a), budget) for a in algos}
+    p, data, exact = suite.load_scored(suite.heldout_set(family, budget))
+    doc = {"figure": suite.FIGURE_OF[figure, family], "kind": figure, "family": family, **budget.record(),
+           "train_set": os.path.relpath(set_path, suite.ROOT), "runs": {}, "curves": {}, "final": {}, "heldout": {}}
+    for algo, out in runs.items():
+        rows = suite.read_metrics(out)
+        c = suite.curve(rows, "normalised_reward", budget.seeds)
+        per_seed = np.asarray(c["per_seed"])  # [seeds, updates]
+        tail = max(1, int(round(TAIL * per_seed.shape[1])))
+        final = np.nanmean(per_seed[:, -tail:], axis=1)
+        feas = suite.curve(rows, "feasible_share", budget.seeds)
+        held = [suite.greedy_scores(os.path.join(out, f"params_seed{s}.msgpack"), p, data, exact)
+                for s in range(budget.seeds)]
+        doc["runs"][algo] = suite.run_record(out)
+        doc["curves"][algo] = {"env_steps": c["env_steps"], "mean": c["mean"], "lo": c["lo"], "hi": c["hi"],
+                               "feasible_share": feas["mean"]}
+        doc["final"][algo] = {"normalised_reward": final.tolist(), "updates_averaged": tail,
+                              "feasible_share": np.nanmean(np.asarray(feas["per_seed"])[:, -tail:], 1).tolist()}
+        doc["heldout"][algo] = held
+    return doc
+
+
+def markdown(doc: dict, name: str, cmd: str) -> str:
+    fam, kind = doc["family"], doc["kind"]
+    lines = [f"### Fig. {doc['figure']}: {kind} on {fam}", "",
+             f"{doc['seeds']} seeds per algorithm, {doc['env_steps_per_seed']:,} environment steps per seed "
+             f"(budget {doc['budget']}), training set `{doc['train_set']}` ({doc['train_scenarios']} scenarios); "
+             f"`{cmd}`. Final: the mean of the last {100 * TAIL:.0f} % of the updates; held out: greedy plans of "
+             f"{doc['heldout_scenarios']} {fam} scenarios (bundled map, seed 999) with the cover guard "
+             f"(feasible share without it in brackets). Mean +- std over seeds.", "",
+             f"![{name}]({name}.png)", "",
+             "| algorithm | final normalised reward | final feasible share | held-out gap % | held-out feasible "
+             "(unguarded) | wall time (all seeds) |", "| --- | --- | --- | --- | --- | --- |"]
+    for algo, fin in doc["final"].items():
+        held = doc["heldout"][algo]
+        g = [h["guarded"]["mean_gap"] for h in held]
+        fg = np.mean([h["guarded"]["feasible"] for h in held])
+        fu = np.mean([h["unguarded"]["feasible"] for h in held])
+        lines.append(f"| {algo} | {suite.pm(fin['normalised_reward'], digits=4)} | "
+                     f"{suite.pm(fin['feasible_share'], 100, 1)} % | {suite.pm(g, 100)} | {fg:.1%} ({fu:.1%}) | "
+                     f"{doc['runs'][algo]['seconds'] / 60:.1f} min |")
+    return "\n".join(lines)
+
+
+def draw(doc: dict, out: str) -> None:
+    from wta_jax.render import plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in axes:
+        for algo, c in doc["curves"].items():
+            x = np.asarray(c["env_steps"])
+            colour = suite.COLOURS.get(algo)
+            ax.plot(x, c["mean"], lw=1.4, label=algo, color=colour)
+            ax.fill_between(x, c["lo"], c["hi"], alpha=0.2, color=colour, lw=0)
+        ax.axhline(0.0, color="k", lw=0.6, ls=":")
+        ax.set_xlabel("environment steps per seed")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_yscale("symlog", linthresh=0.1)
+    axes[0].set_ylabel("normalised reward -(J / J* - 1)")
+    axes[0].set_title(f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
+                      f"bootstrap band)", fontsize=9)
+    axes[1].set_ylim(-0.5, 0.02)  # the last stretch, on a linear scale
+    axes[1].set_title("the same, linear, near the optimum", fontsize=9)
+    axes[1].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    fig.savefig(out + ".tmp.png", dpi=120)
+    plt.close(fig)
+    os.replace(out + ".tmp.png", out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--figure", choices=("comparison", "ablation"), default="comparison")
+    ap.add_argument("--families", nargs="+", default=["s1", "s2", "s3"], choices=["s1", "s2", "s3"])
+    ap.add_argument("--algos", nargs="+", default=None, help="a subset of the figure's algorithms")
+    suite.add_budget_args(ap)
+    args = ap.parse_args(argv)
+    budget = suite.budget_of(args)
+    algos = tuple(args.algos or (suite.ALGORITHMS if args.figure == "comparison" else suite.ABLATION))
+    docs = {}
+    for family in args.families:
+        name = artefact_name(args.figure, family)
+        doc = run_family(args.figure, family, budget, algos)
+        cmd = f"python -m experiments curves --figure {args.figure} --families {family} --budget {budget.name}"
+        draw(doc, os.path.join(budget.results, f"{name}.png"))
+        suite.write_result(budget, name, doc, markdown(doc, name, cmd))
+        docs[family] = doc
+    return docs
+
+
+if __name__ == "__main__":
+    main()

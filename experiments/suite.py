@@ -1,0 +1,229 @@
+"""What the scripts of the paper's experiments (section 6; ``python -m experiments``) share: the two budgets, the
+scenario sets, training runs that are skipped where they exist, learning curves read from ``metrics.csv``,
+bootstrap bands and the result files.
+
+Every script takes ``--budget quick|full``. ``full`` is what ``experiments/REPORT.md`` shows: 1,000-scenario
+training sets on the bundled map, 5 seeds per algorithm vmapped in one ``wta train`` program, 573,440
+environment steps per seed (40 of GSPPO's default updates, 13 % of its 4.3 M), results in ``experiments/results``
+and runs in ``checkpoints/paper``. ``quick`` runs in a minute or two on tiny sets and writes under
+``checkpoints/paper_quick`` (never over the committed results); the tests run it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+ALGORITHMS = ("gsppo", "ppo", "rainbow", "sac", "crossq")  # Figs 5-7 and Table 3
+ABLATION = ("gsppo", "ppo-ehr", "ppo-npe", "ppo")  # Figs 8-10
+FIGURE_OF = {("comparison", "s1"): 5, ("comparison", "s2"): 6, ("comparison", "s3"): 7,
+             ("ablation", "s1"): 8, ("ablation", "s2"): 9, ("ablation", "s3"): 10}
+COLOURS = {"gsppo": "C3", "ppo": "C0", "rainbow": "C2", "sac": "C1", "crossq": "C4", "ppo-ehr": "C5",
+           "ppo-npe": "C6"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    name: str
+    train_count: int  # scenarios per training set
+    heldout_count: int  # held-out scenarios scored per policy (Table 3: the paper's 100 Monte-Carlo runs)
+    env_steps: int  # per seed, every algorithm
+    seeds: int
+    runs: str  # folder of the training runs
+    results: str  # folder of the result files
+    train_options: tuple[str, ...] = ()  # extra `wta train` options of every run
+    off_policy_options: tuple[str, ...] = ()  # and of the replay-based ones
+    timing_repeats: int = 10  # Tables 4-5: scenarios timed per path count
+    timing_paths: tuple[int, ...] = (1, 5, 7, 10, 20, 30)
+    timing_samples: int = 64
+
+    def train_args(self, algo: str) -> list[str]:
+        extra = self.off_policy_options if algo in ("rainbow", "sac", "crossq") else ()
+        return [*self.train_options, *extra]
+
+    def record(self) -> dict:
+        return {"budget": self.name, "env_steps_per_seed": self.env_steps, "seeds": self.seeds,
+                "train_scenarios": self.train_count, "heldout_scenarios": self.heldout_count}
+
+
+BUDGETS = {
+    "full": Budget("full", train_count=1000, heldout_count=100, env_steps=573_440, seeds=5,
+                   runs=os.path.join(ROOT, "checkpoints", "paper"), results=os.path.join(HERE, "results")),
+    "quick": Budget("quick", train_count=16, heldout_count=8, env_steps=1_792, seeds=2,
+                    runs=os.path.join(ROOT, "checkpoints", "paper_quick"),
+                    results=os.path.join(ROOT, "checkpoints", "paper_quick", "results"),
+                    train_options=("--num-envs", "16", "--hidden", "16", "--chunk", "2"),
+                    off_policy_options=("--learning-starts", "0", "--batch-size", "32", "--grad-steps", "1"),
+                    timing_repeats=2, timing_paths=(3,), timing_samples=4),
+}
+
+
+def add_budget_args(ap) -> None:
+    """``--budget`` and the folders it defaults."""
+    ap.add_argument("--budget", choices=sorted(BUDGETS), default="full", help="quick: tiny sets, a minute or "
+                    "two (the tests); full: what experiments/REPORT.md shows")
+    ap.add_argument("--runs", default=None, help="folder of the training runs (default: the budget's)")
+    ap.add_argument("--results", default=None, help="folder of the result files (default: the budget's)")
+
+
+def budget_of(args) -> Budget:
+    b = BUDGETS[args.budget]
+    return dataclasses.replace(b, runs=args.runs or b.runs, results=args.results or b.results)
+
+
+# --------------------------------------------------------------------------------------------- sets
+def sets_folder(budget: Budget) -> str:
+    return os.path.join(HERE, "results", "sets") if budget.name == "full" else os.path.join(budget.runs, "sets")
+
+
+def make_set(family: str, count: int, seed: int, folder: str, map_path: str | None = None, prefix: str = "",
+             paths: int | None = None) -> str:
+    """A scenario set on ``map_path`` (default: the bundled map), made once in ``folder`` and then reused.
+    Made in a child process: drawing scenarios forks workers, which must not happen in a process running JAX."""
+    tag = prefix or ("heldout" if map_path is None else os.path.splitext(os.path.basename(map_path))[0])
+    out = os.path.join(folder, f"{tag}_{family}{'' if paths is None else f'_L{paths}'}_{count}_{seed}.npz")
+    if os.path.exists(out):
+        return out
+    os.makedirs(folder, exist_ok=True)
+    code = ("import sys, os; sys.path.insert(0, %r)\n"
+            "from preprocessing.scenarios import generate_set, load_map, write_set\n"
+            "from wta_jax.params import Params\n"
+            "p = Params().to_dict()\n"
+            "write_set(%r, generate_set(load_map(%r, p), %r, %d, %d, p, paths=%r, workers=os.cpu_count() or 1))\n"
+            % (ROOT, out, map_path, family, count, seed, paths))
+    subprocess.run([sys.executable, "-c", code], check=True)
+    return out
+
+
+def training_set(family: str, budget: Budget) -> str:
+    """The training set of a family (seed 0 on the bundled map; the baselines' s1 set at the full budget)."""
+    return make_set(family, budget.train_count, 0, sets_folder(budget), prefix="train")
+
+
+def heldout_set(family: str, budget: Budget, zug: bool = False) -> str:
+    """Held-out scenarios: the bundled map at seed 999 (never trained on), or Zug, a map never trained on."""
+    from experiments.evaluate_policy import SECOND_MAP
+
+    return make_set(family, budget.heldout_count, 999, sets_folder(budget), SECOND_MAP if zug else None)
+
+
+def load_scored(set_path: str):
+    """``(params, env data, exact result)`` of a set."""
+    from wta_jax.env import make_env_data
+    from wta_jax.io import load_set, set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.solvers import solve
+
+    d = load_set(set_path)
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    return p, data, solve("exact", p, data)
+
+
+# --------------------------------------------------------------------------------------------- training runs
+def run_folder(budget: Budget, family: str, algo: str, tag: str = "") -> str:
+    return os.path.join(budget.runs, f"{family}{tag}_{algo}_{budget.env_steps}")
+
+
+def train(algo: str, set_path: str, out: str, budget: Budget, extra: tuple[str, ...] = ()) -> str:
+    """``wta train`` of ``budget.seeds`` seeds in one program into ``out``; skipped where it finished,
+    resumed where it has a checkpoint."""
+    if os.path.exists(os.path.join(out, "params.msgpack")):
+        print(f"{algo}: run exists in {os.path.relpath(out, ROOT)}", flush=True)
+        return out
+    resume = ["--resume"] if os.path.isdir(os.path.join(out, "ckpt")) else []
+    cmd = [sys.executable, "-m", "wta_jax.cli", "train", "--algo", algo, "--set", set_path, "--env-steps",
+           str(budget.env_steps), "--seeds", str(budget.seeds), "--out", out, *resume, *budget.train_args(algo),
+           *extra]
+    print(" ".join(cmd[1:]), flush=True)
+    subprocess.run(cmd, check=True, cwd=ROOT)
+    return out
+
+
+def run_record(out: str) -> dict:
+    with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
+        summary = json.load(fh)["summary"]
+    return {"folder": os.path.relpath(out, ROOT), "seconds": summary["seconds"], "env_steps": summary["env_steps"],
+            "updates": summary["updates"]}
+
+
+def read_metrics(out: str) -> list[dict]:
+    import csv
+
+    with open(os.path.join(out, "metrics.csv"), encoding="utf-8") as fh:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def curve(rows: list[dict], key: str, seeds: int, rng_seed: int = 0) -> dict:
+    """Per update: env steps, the mean of ``key`` over seeds and its 95 % bootstrap interval over seeds."""
+    updates = sorted({int(r["update"]) for r in rows})
+    table = np.full((len(updates), seeds), np.nan)
+    steps = np.zeros(len(updates))
+    pos = {u: i for i, u in enumerate(updates)}
+    for r in rows:
+        i = pos[int(r["update"])]
+        table[i, int(r["seed"])] = r[key]
+        steps[i] = r["env_steps"]
+    lo, hi = bootstrap_interval(table, rng_seed)
+    return {"env_steps": steps.tolist(), "mean": np.nanmean(table, 1).tolist(), "lo": lo.tolist(),
+            "hi": hi.tolist(), "per_seed": table.T.tolist()}
+
+
+def bootstrap_interval(table: np.ndarray, rng_seed: int = 0, draws: int = 2000, level: float = 0.95):
+    """The ``level`` percentile interval of the mean over the columns (seeds) of ``table [rows, seeds]``,
+    resampling the seeds with replacement (the same draws for every row)."""
+    rng = np.random.default_rng(rng_seed)
+    n = table.shape[1]
+    pick = rng.integers(0, n, size=(draws, n))
+    means = np.nanmean(table[:, pick], axis=2)  # [rows, draws]
+    q = (1 - level) / 2
+    return np.nanquantile(means, q, axis=1), np.nanquantile(means, 1 - q, axis=1)
+
+
+def greedy_scores(policy_path: str, p, data, exact) -> dict:
+    """Greedy plans of one exported policy (cover guard on, and off): feasible share and mean gap."""
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.plan import load_policy, plan_set
+
+    pol = load_policy(policy_path)
+    out = {}
+    for guard in (True, False):
+        g = gap_to_exact(data, p, *plan_set(pol, p, data, 0, guard=guard), exact)
+        out["guarded" if guard else "unguarded"] = {"feasible": g["feasible"], "mean_gap": g["mean_gap"]}
+    return out
+
+
+# --------------------------------------------------------------------------------------------- result files
+def write_result(budget: Budget, name: str, doc: dict, markdown: str) -> None:
+    """``<results>/<name>.json`` and ``.md``, each written to a temporary file, then renamed."""
+    from wta_jax.io import atomic_write_text
+
+    os.makedirs(budget.results, exist_ok=True)
+    atomic_write_text(os.path.join(budget.results, f"{name}.json"), json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(os.path.join(budget.results, f"{name}.md"), markdown.rstrip() + "\n")
+    print(markdown, flush=True)
+
+
+def pct(x: float | None, digits: int = 2) -> str:
+    """A share as a percentage, ``n/a`` for None or NaN, no ``-0.00`` from rounding noise."""
+    if x is None or not np.isfinite(x):
+        return "n/a"
+    v = round(100.0 * x, digits)
+    return f"{(v if v != 0 else 0.0):.{digits}f}"
+
+
+def pm(values, scale: float = 1.0, digits: int = 2) -> str:
+    """``mean +- std`` of finite values (``n/a`` when there are none)."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float) * scale
+    if v.size == 0:
+        return "n/a"
+    return f"{v.mean():.{digits}f} +- {v.std():.{digits}f}"

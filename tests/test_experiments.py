@@ -1,0 +1,206 @@
+"""The paper's experiment scripts (``python -m experiments``) at ``--budget quick`` on tiny sets: the files each
+writes, their schema and sizes, finite numbers, a normalised reward at most 0; and the pieces they rest on (the
+normalised reward column, the cached optima, the bootstrap band, the paper's way of listing groups).
+
+The scripts share one folder of runs, so every algorithm trains once (two seeds, a few updates, tiny widths)."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from experiments import cost_weights, curves, solve_time, suite, table3  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    base = tmp_path_factory.mktemp("paper")
+    return ["--budget", "quick", "--runs", str(base / "runs"), "--results", str(base / "results")], base
+
+
+@pytest.fixture(scope="module")
+def comparison(folders):
+    args, base = folders
+    docs = curves.main(["--families", "s1", "--algos", "gsppo", "sac", *args])
+    return docs["s1"], base
+
+
+def _finite(x):
+    return x is not None and np.all(np.isfinite(np.asarray(x, float)))
+
+
+def test_curves_quick_files_and_schema(comparison):
+    doc, base = comparison
+    results = base / "results"
+    for ext in ("json", "md", "png"):
+        assert (results / f"fig5_comparison_s1.{ext}").stat().st_size > 0
+    on_disk = json.loads((results / "fig5_comparison_s1.json").read_text())
+    assert on_disk["figure"] == 5 and on_disk["family"] == "s1" and on_disk["seeds"] == 2
+    assert set(on_disk["curves"]) == {"gsppo", "sac"}
+    for algo, c in on_disk["curves"].items():
+        n = len(c["env_steps"])
+        assert n >= 2 and len(c["mean"]) == len(c["lo"]) == len(c["hi"]) == n
+        assert _finite(c["mean"]) and _finite(c["lo"]) and _finite(c["hi"])
+        assert max(c["mean"]) <= 1e-5, "the normalised reward -(J/J* - 1) is at most 0"
+        assert np.all(np.asarray(c["lo"]) <= np.asarray(c["hi"]) + 1e-9)
+        assert np.all(np.diff(c["env_steps"]) > 0)
+        assert len(on_disk["final"][algo]["normalised_reward"]) == 2
+        assert len(on_disk["heldout"][algo]) == 2
+        for seed in on_disk["heldout"][algo]:
+            assert 0.0 <= seed["guarded"]["feasible"] <= 1.0
+    # Every run of a set with known optima logs the column, per seed, finite, at most 0.
+    with open(os.path.join(ROOT, on_disk["runs"]["sac"]["folder"], "metrics.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    values = np.array([float(r["normalised_reward"]) for r in rows])
+    assert np.all(np.isfinite(values)) and values.max() <= 1e-5
+    assert {r["seed"] for r in rows} == {"0", "1"}
+
+
+def test_ablation_reuses_the_shared_runs(comparison, folders):
+    args, base = folders
+    gsppo_params = base / "runs" / "s1_gsppo_1792" / "params.msgpack"
+    before = gsppo_params.stat().st_mtime_ns
+    docs = curves.main(["--figure", "ablation", "--families", "s1", "--algos", "gsppo", *args])
+    assert gsppo_params.stat().st_mtime_ns == before, "an existing run must be reused, not retrained"
+    assert docs["s1"]["figure"] == 8 and set(docs["s1"]["curves"]) == {"gsppo"}
+    assert (base / "results" / "fig8_ablation_s1.png").exists()
+
+
+def test_table3_quick(comparison, folders):
+    args, base = folders
+    doc = table3.main(["--algos", "gsppo", "sac", *args])
+    exact = doc["rows"]["exact"]
+    for k in ("path_length", "M", "T"):
+        assert exact[k] == pytest.approx(1.0), "each figure is normalised by the exact optimum's"
+    assert exact["feasible"] == 1.0 and abs(exact["mean_gap"]) < 1e-6
+    assert doc["per_seed"]["gsppo"] == ["gsppo seed 0", "gsppo seed 1"]
+    assert set(doc["per_seed"]) == {"gsppo", "gsppo best of 64", "sac"}
+    for label, row in doc["rows"].items():
+        assert _finite([row["path_length"], row["M"], row["T"]]), label
+        assert row["mean_gap"] >= -1e-6 and 0.0 <= row["feasible"] <= 1.0
+    md = (base / "results" / "table3.md").read_text()
+    assert "3.8073 / 2.3587 / 3.3784" in md  # the paper's GSPPO row quoted beside ours
+
+
+def test_timing_quick(folders):
+    args, base = folders
+    doc = solve_time.main(args)
+    assert list(doc["by_paths"]) == ["3"]
+    for L, row in doc["by_paths"].items():
+        assert row["preprocessing_s"] > 0
+        assert set(row["methods"]) == {"policy greedy", "policy best of 4", "aga", "local search", "exact"}
+        for name, m in row["methods"].items():
+            assert len(m["wall_s"]) == len(m["cpu_s"]) == 2 and min(m["wall_s"]) > 0
+            assert 0.0 < m["cpu_utilisation"] <= 1.5, (L, name)  # CPU time may slightly exceed wall x cores
+        assert abs(row["methods"]["exact"]["gap"]) < 1e-6
+    with np.load(os.path.join(str(base / "runs"), "sets", "timing", "timing_s1_L3_2_999.npz")) as z:
+        assert z["path_valid"].shape[-1] == 3
+
+
+def test_weights_quick(comparison, folders):
+    args, base = folders
+    doc = cost_weights.main(["--settings", "3", *args])
+    (row,) = doc["settings"]
+    assert row["setting"] == 3 and row["beta"] == [0.1, 0.1, 0.7, 0.1]
+    assert set(row["planners"]) == {"exact", "default-weight policy", "policy trained at this setting"}
+    for name, r in row["planners"].items():
+        assert len(r["parts"]) == 4 and _finite(r["parts"]) and r["groups"]
+        if r["png"]:
+            assert (base / "results" / r["png"]).stat().st_size > 0
+    assert row["planners"]["exact"]["mean_gap"] == pytest.approx(0.0, abs=1e-6)
+    # The reweighted set holds the setting's weights and the same scenarios.
+    from wta_jax.io import load_set, set_params
+
+    train = suite.training_set("s1", suite.budget_of(_ns(args)))
+    re = load_set(cost_weights.reweighted(train, (0.1, 0.1, 0.7, 0.1)))
+    orig = load_set(train)
+    assert set_params(re).beta == (0.1, 0.1, 0.7, 0.1)
+    np.testing.assert_array_equal(re["dis"], orig["dis"])
+
+
+def _ns(args):
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    suite.add_budget_args(ap)
+    return ap.parse_args(args)
+
+
+def test_groups_text_reads_like_the_paper():
+    assert cost_weights.groups_text(np.array([2, 2, 1, -1, 2, 2, 0])) == (
+        "unit 6 alone against target 0; unit 2 alone against target 1; units 0, 1, 4 and 5 form a group against "
+        "target 2; unit 3 in reserve")
+
+
+def test_bootstrap_interval_brackets_the_mean():
+    table = np.array([[0.0, 0.0, 0.0], [-1.0, -2.0, -3.0]])
+    lo, hi = suite.bootstrap_interval(table, draws=500)
+    assert lo[0] == hi[0] == 0.0
+    assert -3.0 <= lo[1] <= -2.0 <= hi[1] <= -1.0 and lo[1] < hi[1]
+
+
+@pytest.fixture()
+def set_path(tmp_path, zug_set):
+    from preprocessing.scenarios import write_set
+
+    path = str(tmp_path / "zug.npz")
+    write_set(path, zug_set)
+    return path
+
+
+def test_normalised_reward_and_cached_optima(tmp_path, set_path):
+    """J* of a set solved once and cached by the set's hash; the reward is 0 at the optimum; the column is NaN
+    without optima."""
+    import shutil
+
+    import jax.numpy as jnp
+
+    from wta_jax.env import make_env_data, mean_where, normalised_reward
+    from wta_jax.io import load_set, set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.solvers import set_optima, solve
+
+    path = str(tmp_path / "set.npz")
+    shutil.copy(set_path, path)
+    J_opt = set_optima(path, progress=False)
+    cache = tmp_path / "set.optima.npz"
+    assert cache.exists()
+    d = load_set(path)
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p, J_opt)
+    exact = solve("exact", p, data)
+    np.testing.assert_allclose(J_opt, np.where(exact.found, exact.optimum, np.nan), rtol=1e-6)
+    stamp = cache.stat().st_mtime_ns
+    np.testing.assert_array_equal(set_optima(path, progress=False), J_opt)  # read back, not solved
+    assert cache.stat().st_mtime_ns == stamp
+    idx = jnp.arange(data.num_scenarios)
+    r = np.asarray(normalised_reward(data, idx, jnp.asarray(J_opt)))
+    np.testing.assert_allclose(r[np.isfinite(J_opt)], 0.0, atol=1e-6)
+    assert float(normalised_reward(data, idx[:1], jnp.asarray(J_opt[:1] * 1.5))[0]) == pytest.approx(-0.5, rel=1e-5)
+    none = make_env_data(scenarios_from_set(d), p)
+    assert np.isnan(float(mean_where(normalised_reward(none, idx, data.J_opt), idx >= 0)))
+    # A different set under the same name is solved anew.
+    sub = {k: (v[:2] if v.ndim and v.shape[0] == d["path_valid"].shape[0] else v) for k, v in d.items()}
+    from preprocessing.scenarios import write_set
+
+    write_set(path, sub)
+    assert set_optima(path, progress=False).shape == (2,)
+    with pytest.raises(ValueError, match="one optimum per scenario"):
+        make_env_data(scenarios_from_set(d), p, J_opt[:1])
+
+
+def test_report_includes_the_tables_on_disk(tmp_path):
+    from experiments import report
+
+    (tmp_path / "fig5_comparison_s1.md").write_text("| a |\n![fig](fig5_comparison_s1.png)\n")
+    text = report.render("intro\n<!-- include: fig5_comparison_s1 -->\n<!-- include: table3 -->\nend",
+                         str(tmp_path), "results/")
+    assert "| a |" in text and "](results/fig5_comparison_s1.png)" in text
+    assert "`table3` has not been run yet" in text and text.startswith("intro") and "end" in text
