@@ -24,6 +24,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -98,6 +99,7 @@ def main(argv=None):
     suite.add_budget_args(ap)
     args = ap.parse_args(argv)
     budget = suite.budget_of(args)
+    started = time.perf_counter()
     weights_budget = dataclasses.replace(budget, seeds=min(budget.seeds, 2))
     train_set = suite.training_set("s1", budget)
     held = suite.heldout_set("s1", budget)
@@ -143,7 +145,7 @@ def main(argv=None):
                                      "plan": {"target": t[args.index].tolist(), "path": q[args.index].tolist()}}
         doc["settings"].append(row)
     draw_parts(doc, os.path.join(budget.results, f"{NAME}_parts.png"))
-    suite.write_result(budget, NAME, doc, markdown(doc))
+    suite.write_result(budget, NAME, doc, markdown(doc), started)
     return doc
 
 

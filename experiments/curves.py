@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -94,6 +95,7 @@ def draw(doc: dict, out: str) -> None:
         ax.set_xlabel("environment steps per seed")
         ax.grid(alpha=0.3, which="both")
     axes[0].set_yscale("symlog", linthresh=0.1)
+    axes[0].set_ylim(top=0.05)
     axes[0].set_ylabel("normalised reward -(J / J* - 1)")
     axes[0].set_title(f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
                       f"bootstrap band)", fontsize=9)
@@ -118,11 +120,12 @@ def main(argv=None):
     algos = tuple(args.algos or (suite.ALGORITHMS if args.figure == "comparison" else suite.ABLATION))
     docs = {}
     for family in args.families:
+        started = time.perf_counter()
         name = artefact_name(args.figure, family)
         doc = run_family(args.figure, family, budget, algos)
         cmd = f"python -m experiments curves --figure {args.figure} --families {family} --budget {budget.name}"
         draw(doc, os.path.join(budget.results, f"{name}.png"))
-        suite.write_result(budget, name, doc, markdown(doc, name, cmd))
+        suite.write_result(budget, name, doc, markdown(doc, name, cmd), started)
         docs[family] = doc
     return docs
 

@@ -20,9 +20,40 @@ TEMPLATE = os.path.join(suite.HERE, "report_template.md")
 INCLUDE = re.compile(r"^<!-- include: (?P<name>[\w.-]+) -->$")
 
 
+ARTEFACTS = ("fig5_comparison_s1", "fig6_comparison_s2", "fig7_comparison_s3", "fig8_ablation_s1",
+             "fig9_ablation_s2", "fig10_ablation_s3", "table3", "table4_5", "fig11_14_weights")
+
+
+def wall_times(results: str) -> list[str]:
+    """A table of each artefact's budget and wall time, from its JSON."""
+    import json
+
+    lines = ["| artefact | budget | training runs (their wall time, all seeds of a run in one program) | script "
+             "wall time |", "| --- | --- | --- | --- |"]
+    for name in ARTEFACTS:
+        path = os.path.join(results, name + ".json")
+        if not os.path.exists(path):
+            lines.append(f"| {name} | not run | | |")
+            continue
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+        runs = dict(doc.get("runs", {}))
+        for i, row in enumerate(doc.get("settings", [])):
+            runs[f"beta{row.get('setting', i + 1)}"] = row["run"]
+        trained = ", ".join(f"{k} {r['seconds'] / 60:.1f} min" for k, r in runs.items()) or "none"
+        script = f"{doc['script_seconds'] / 60:.1f} min" if "script_seconds" in doc else "not recorded"
+        budget = (f"{doc.get('seeds')} seeds x {doc.get('env_steps_per_seed', 0):,} steps" if runs else
+                  f"{doc.get('repeats', '')} repeats")
+        lines.append(f"| {name} | {budget} | {trained} | {script} |")
+    return lines
+
+
 def render(template: str, results: str, prefix: str = "results/") -> str:
     out = []
     for line in template.splitlines():
+        if line.strip() == "<!-- wall-times -->":
+            out.extend(wall_times(results))
+            continue
         m = INCLUDE.match(line.strip())
         if not m:
             out.append(line)

@@ -88,6 +88,7 @@ def main(argv=None):
     suite.add_budget_args(ap)
     args = ap.parse_args(argv)
     budget = suite.budget_of(args)
+    started = time.perf_counter()
     folder = os.path.join(suite.sets_folder(budget), "timing")
     preps = {L: prepared(L, budget.timing_repeats, folder) for L in budget.timing_paths}
     import jax
@@ -120,12 +121,23 @@ def main(argv=None):
             print(f"paths {L:2d} {name:22s} {np.mean(r['wall_s']) * 1e3:9.2f} ms  CPU {r['cpu_utilisation']:.0%}  "
                   f"(first call {r['first_call_s']:.2f} s)", flush=True)
         doc["by_paths"][str(L)] = row
-    suite.write_result(budget, NAME, doc, markdown(doc))
+    suite.write_result(budget, NAME, doc, markdown(doc), started)
     return doc
 
 
 def _plans(res):
     return res.target, res.path
+
+
+def _rows(doc: dict, cell, paper: dict, unit: str, lead=lambda row: []) -> list[str]:
+    """One table row per path count: ``lead(row)`` cells, ``cell(method record)`` per method, the paper's."""
+    out = []
+    for L, row in doc["by_paths"].items():
+        ref = paper.get(int(L))
+        cells = [*lead(row), *(cell(m) for m in row["methods"].values())]
+        out.append(f"| {L} | " + " | ".join(cells)
+                   + f" | {f'{ref[0]}{unit} / {ref[1]}{unit}' if ref else 'not in the paper'} |")
+    return out
 
 
 def markdown(doc: dict) -> str:
@@ -138,23 +150,14 @@ def markdown(doc: dict) -> str:
              f"the wall time after a compiling first call (in brackets: that first call, s). Policy: "
              f"{doc['policy']}. `python -m experiments timing --budget {doc['budget']}`; {doc['cores']} cores.", "",
              head, "| " + " | ".join(["---"] * (len(names) + 3)) + " |"]
-    for L, row in rows.items():
-        cells = [f"{suite.pm(row['methods'][n]['wall_s'], 1e3)} ({row['methods'][n]['first_call_s']:.1f})"
-                 for n in names]
-        paper = PAPER_SECONDS.get(int(L))
-        lines.append(f"| {L} | {row['preprocessing_s']:.2f} | " + " | ".join(cells)
-                     + f" | {f'{paper[0]} / {paper[1]}' if paper else 'not in the paper'} |")
+    lines += _rows(doc, lambda m: f"{suite.pm(m['wall_s'], 1e3)} ({m['first_call_s']:.1f})", PAPER_SECONDS, "",
+                   lambda row: [f"{row['preprocessing_s']:.2f}"])
     lines += ["", "### Table 5: CPU utilisation against paths per pair", "",
               "Process CPU time over wall time of the solve calls, over the cores. Mean gap to the exact optimum "
               "in brackets.", "",
               "| paths per pair | " + " | ".join(names) + " | paper GSPPO / AGA |",
               "| " + " | ".join(["---"] * (len(names) + 2)) + " |"]
-    for L, row in rows.items():
-        cells = [f"{row['methods'][n]['cpu_utilisation']:.1%} ({suite.pct(row['methods'][n]['gap'])} %)"
-                 for n in names]
-        paper = PAPER_CPU.get(int(L))
-        lines.append(f"| {L} | " + " | ".join(cells)
-                     + f" | {f'{paper[0]} % / {paper[1]} %' if paper else 'not in the paper'} |")
+    lines += _rows(doc, lambda m: f"{m['cpu_utilisation']:.1%} ({suite.pct(m['gap'])} %)", PAPER_CPU, " %")
     return "\n".join(lines)
 
 

@@ -203,9 +203,15 @@ def greedy_scores(policy_path: str, p, data, exact) -> dict:
 
 
 # --------------------------------------------------------------------------------------------- result files
-def write_result(budget: Budget, name: str, doc: dict, markdown: str) -> None:
-    """``<results>/<name>.json`` and ``.md``, each written to a temporary file, then renamed."""
+def write_result(budget: Budget, name: str, doc: dict, markdown: str, started: float | None = None) -> None:
+    """``<results>/<name>.json`` and ``.md``, each written to a temporary file, then renamed; ``started``
+    (``time.perf_counter()`` at the script's start) records the script's wall time as ``script_seconds``."""
+    import time
+
     from wta_jax.io import atomic_write_text
+
+    if started is not None:
+        doc["script_seconds"] = time.perf_counter() - started
 
     os.makedirs(budget.results, exist_ok=True)
     atomic_write_text(os.path.join(budget.results, f"{name}.json"), json.dumps(doc, indent=2) + "\n")

@@ -62,6 +62,7 @@ def main(argv=None):
     suite.add_budget_args(ap)
     args = ap.parse_args(argv)
     budget = suite.budget_of(args)
+    started = time.perf_counter()
     import jax
 
     from wta_jax.model import cost_set
@@ -108,7 +109,7 @@ def main(argv=None):
     doc = {**budget.record(), "heldout_set": os.path.relpath(held, suite.ROOT), "rows": rows,
            "seconds_per_scenario": seconds, "per_seed": per_seed,
            "runs": {a: suite.run_record(out) for a, out in runs.items()}, "paper": PAPER}
-    suite.write_result(budget, NAME, doc, markdown(doc))
+    suite.write_result(budget, NAME, doc, markdown(doc), started)
     return doc
 
 

@@ -116,7 +116,7 @@ class Trainer:
 
 def _normalised(last: list[dict]) -> str:
     """The progress line's normalised reward, where the set holds optima."""
-    x = [r["normalised_reward"] for r in last if np.isfinite(r["normalised_reward"])]
+    x = [r["normalised_reward"] for r in last if np.isfinite(r.get("normalised_reward", np.nan))]
     return f" | normalised reward {np.mean(x):.4f}" if x else ""
 
 
@@ -182,7 +182,8 @@ def _write_csv(path: str, rows: list[dict], columns: tuple[str, ...]) -> None:
 
 def _read_csv(path: str) -> list[dict]:
     with open(path, encoding="utf-8") as fh:
-        return [{k: (int(v) if k in INT_COLUMNS else float(v)) for k, v in r.items()}
+        # A column a run's older rows lack (written empty on resume by a later version) reads as NaN.
+        return [{k: (int(v) if k in INT_COLUMNS else float(v) if v != "" else float("nan")) for k, v in r.items()}
                 for r in csv.DictReader(fh)]
 
 
@@ -252,7 +253,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     from wta_jax.render import render_curves, render_diagnostics
 
     seed0 = [r for r in rows if r["seed"] == 0]
-    known = any(np.isfinite(r["normalised_reward"]) for r in seed0)  # the set holds optima
+    known = any(np.isfinite(r.get("normalised_reward", np.nan)) for r in seed0)  # the set holds optima
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
                   keys=tuple(agents.get(cfg.algo).CURVES) + (("normalised_reward",) if known else ()),
                   title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
