@@ -244,7 +244,12 @@ def test_replay_ring_wraps_samples_filled_slots_and_updates_priorities():
 # --------------------------------------------------------------------------------------------- programs
 @pytest.fixture(scope="module")
 def small(zug_env):
-    return zug_env
+    """The tiny Zug set with its exact optima (so the runs log the normalised reward)."""
+    from wta_jax.solvers import solve
+
+    p, data = zug_env
+    exact = solve("exact", p, data)
+    return p, data.replace(J_opt=jnp.asarray(np.where(exact.found, exact.optimum, np.nan), jnp.float32))
 
 
 @pytest.mark.parametrize("algo", OFF)
@@ -260,6 +265,10 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     col = rows[0].index("mean_final_J")
     J = np.array([float(r[col]) for r in rows[1:]])
     assert J[-5:].mean() < 0.7 * J[:5].mean(), (J[:5], J[-5:])
+    # The paper's normalised reward -(J / J* - 1) of the same episodes: at most 0, and rising as J falls.
+    norm = np.array([float(r[rows[0].index("normalised_reward")]) for r in rows[1:]])
+    assert np.all(np.isfinite(norm)) and norm.max() <= 1e-5
+    assert norm[-5:].mean() > norm[:5].mean()
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train_run(cfg, p, data, b, chunk=20, resume=True, stream=open(os.devnull, "w"))
     train_run(cfg, p, data, b, chunk=20, max_chunks=1, stream=open(os.devnull, "w"))

@@ -2,7 +2,8 @@
 writes, their schema and sizes, finite numbers, a normalised reward at most 0; and the pieces they rest on (the
 normalised reward column, the cached optima, the bootstrap band, the paper's way of listing groups).
 
-The scripts share one folder of runs, so every algorithm trains once (two seeds, a few updates, tiny widths)."""
+The scripts share one folder of runs, so GSPPO trains once (two seeds, a few updates, tiny widths); the
+off-policy algorithms' normalised reward is checked in test_baselines.py."""
 from __future__ import annotations
 
 import csv
@@ -28,7 +29,7 @@ def folders(tmp_path_factory):
 @pytest.fixture(scope="module")
 def comparison(folders):
     args, base = folders
-    docs = curves.main(["--families", "s1", "--algos", "gsppo", "sac", *args])
+    docs = curves.main(["--families", "s1", "--algos", "gsppo", *args])
     return docs["s1"], base
 
 
@@ -43,7 +44,7 @@ def test_curves_quick_files_and_schema(comparison):
         assert (results / f"fig5_comparison_s1.{ext}").stat().st_size > 0
     on_disk = json.loads((results / "fig5_comparison_s1.json").read_text())
     assert on_disk["figure"] == 5 and on_disk["family"] == "s1" and on_disk["seeds"] == 2
-    assert set(on_disk["curves"]) == {"gsppo", "sac"}
+    assert set(on_disk["curves"]) == {"gsppo"}
     for algo, c in on_disk["curves"].items():
         n = len(c["env_steps"])
         assert n >= 2 and len(c["mean"]) == len(c["lo"]) == len(c["hi"]) == n
@@ -56,32 +57,31 @@ def test_curves_quick_files_and_schema(comparison):
         for seed in on_disk["heldout"][algo]:
             assert 0.0 <= seed["guarded"]["feasible"] <= 1.0
     # Every run of a set with known optima logs the column, per seed, finite, at most 0.
-    with open(os.path.join(ROOT, on_disk["runs"]["sac"]["folder"], "metrics.csv")) as fh:
+    with open(os.path.join(ROOT, on_disk["runs"]["gsppo"]["folder"], "metrics.csv")) as fh:
         rows = list(csv.DictReader(fh))
     values = np.array([float(r["normalised_reward"]) for r in rows])
     assert np.all(np.isfinite(values)) and values.max() <= 1e-5
     assert {r["seed"] for r in rows} == {"0", "1"}
 
 
-def test_ablation_reuses_the_shared_runs(comparison, folders):
-    args, base = folders
-    gsppo_params = base / "runs" / "s1_gsppo_1792" / "params.msgpack"
-    before = gsppo_params.stat().st_mtime_ns
-    docs = curves.main(["--figure", "ablation", "--families", "s1", "--algos", "gsppo", *args])
-    assert gsppo_params.stat().st_mtime_ns == before, "an existing run must be reused, not retrained"
-    assert docs["s1"]["figure"] == 8 and set(docs["s1"]["curves"]) == {"gsppo"}
-    assert (base / "results" / "fig8_ablation_s1.png").exists()
+def test_figure_numbers_follow_the_paper():
+    assert [curves.artefact_name(f, fam) for f in ("comparison", "ablation") for fam in ("s1", "s2", "s3")] == [
+        "fig5_comparison_s1", "fig6_comparison_s2", "fig7_comparison_s3", "fig8_ablation_s1", "fig9_ablation_s2",
+        "fig10_ablation_s3"]
 
 
-def test_table3_quick(comparison, folders):
+def test_table3_quick_reuses_the_curves_runs(comparison, folders):
     args, base = folders
-    doc = table3.main(["--algos", "gsppo", "sac", *args])
+    params = [base / "runs" / "s1_gsppo_1792" / "params.msgpack"]
+    before = [p.stat().st_mtime_ns for p in params]
+    doc = table3.main(["--algos", "gsppo", *args])
+    assert [p.stat().st_mtime_ns for p in params] == before, "existing runs must be reused, not retrained"
     exact = doc["rows"]["exact"]
     for k in ("path_length", "M", "T"):
         assert exact[k] == pytest.approx(1.0), "each figure is normalised by the exact optimum's"
     assert exact["feasible"] == 1.0 and abs(exact["mean_gap"]) < 1e-6
     assert doc["per_seed"]["gsppo"] == ["gsppo seed 0", "gsppo seed 1"]
-    assert set(doc["per_seed"]) == {"gsppo", "gsppo best of 64", "sac"}
+    assert set(doc["per_seed"]) == {"gsppo", "gsppo best of 64"}
     for label, row in doc["rows"].items():
         assert _finite([row["path_length"], row["M"], row["T"]]), label
         assert row["mean_gap"] >= -1e-6 and 0.0 <= row["feasible"] <= 1.0
