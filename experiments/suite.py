@@ -5,8 +5,8 @@ bootstrap bands and the result files.
 Every script takes ``--budget quick|full``. ``full`` is what ``experiments/REPORT.md`` shows: 1,000-scenario
 training sets on the bundled map, 5 seeds per algorithm vmapped in one ``wta train`` program, 573,440
 environment steps per seed (40 of GSPPO's default updates, 13 % of its 4.3 M), results in ``experiments/results``
-and runs in ``checkpoints/paper``. ``quick`` runs in a minute or two on tiny sets and writes under
-``checkpoints/paper_quick`` (never over the committed results); the tests run it.
+and runs in ``checkpoints/paper``. ``quick`` runs each script in one to three minutes on tiny sets and writes
+under ``checkpoints/paper_quick`` (never over the committed results); the tests run it.
 """
 from __future__ import annotations
 
