@@ -117,16 +117,10 @@ def heldout_set(family: str, budget: Budget, zug: bool = False) -> str:
 
 
 def load_scored(set_path: str):
-    """``(params, env data, exact result)`` of a set."""
-    from wta_jax.env import make_env_data
-    from wta_jax.io import load_set, set_params
-    from wta_jax.model import scenarios_from_set
-    from wta_jax.solvers import solve
+    """``(params, env data, exact result)`` of a set (:func:`experiments.evaluate_policy.load`)."""
+    from experiments.evaluate_policy import load
 
-    d = load_set(set_path)
-    p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
-    return p, data, solve("exact", p, data)
+    return load(set_path)
 
 
 # --------------------------------------------------------------------------------------------- training runs

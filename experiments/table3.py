@@ -65,6 +65,7 @@ def main(argv=None):
     started = time.perf_counter()
     import jax
 
+    from experiments.anytime import timed
     from wta_jax.model import cost_set
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.solvers import solve
@@ -79,10 +80,8 @@ def main(argv=None):
     rows, seconds = {}, {}
 
     def add(label, fn):
-        fn()  # compile
-        t0 = time.perf_counter()
-        target, path = jax.block_until_ready(fn())
-        seconds[label] = (time.perf_counter() - t0) / data.num_scenarios
+        (target, path), sec = timed(fn)  # the second of two calls: compiling excluded
+        seconds[label] = sec / data.num_scenarios
         rows[label] = summarise(score(p, data, exact_fig, target, path), exact)
 
     rows["exact"] = summarise(score(p, data, exact_fig, exact.target, exact.path), exact)

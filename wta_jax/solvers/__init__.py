@@ -38,11 +38,12 @@ def _numpy_scenario(data: EnvData, s: int) -> dict:
 
 def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: float | None = None,
           samples: int = 1, chains: int = 32, steps: int = 2000, population: int = 128,
-          generations: int = 200, batch: int = 256) -> SolveResult:
+          generations: int = 200, batch: int = 256, progress: str | None = None) -> SolveResult:
     """Solve every scenario of ``data`` with ``method``.
 
     ``time_limit`` (seconds per scenario) bounds the heuristics: ``local`` and ``ga`` run in rounds and stop
-    starting new rounds once the budget of the batch is spent.
+    starting new rounds once the budget of the batch is spent. ``progress``: a label for a progress line on
+    stderr while ``exact`` works through the scenarios (default: none).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -57,11 +58,18 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
         path = np.zeros((s_count, n), np.int32)
         found = np.zeros(s_count, bool)
         opt = np.full(s_count, np.inf)
+        bar = None
+        if progress:
+            from preprocessing.progress import Progress
+
+            bar = Progress(s_count, progress, unit="scen")
         for s in range(s_count):
             res = solve_exact(_numpy_scenario(data, s), p)
             if res is not None:
                 target[s], path[s], opt[s] = res
                 found[s] = True
+            if bar is not None:
+                bar.update()
         return SolveResult(target, path, found, (time.perf_counter() - t0) / s_count, opt)
     from wta_jax.solvers.ga import ga_set
     from wta_jax.solvers.search import greedy_set, local_set, random_set
@@ -123,22 +131,12 @@ def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
             pass  # unreadable or foreign: solve anew and overwrite
     d = load_set(set_path)
     p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
-    if int(np.asarray(data.scen.unit_mask).sum(axis=1).max()) > MAX_UNITS:
+    try:
+        res = solve("exact", p, make_env_data(scenarios_from_set(d), p),
+                    progress=f"exact optima of {os.path.basename(set_path)}" if progress else None)
+    except TooLargeError:
         return None
-    s_count = data.num_scenarios
-    J_opt = np.full(s_count, np.nan, np.float32)
-    bar = None
-    if progress:
-        from preprocessing.progress import Progress
-
-        bar = Progress(s_count, f"exact optima of {os.path.basename(set_path)}", unit="scen")
-    for s in range(s_count):
-        res = solve_exact(_numpy_scenario(data, s), p)
-        if res is not None:
-            J_opt[s] = res[2]
-        if bar is not None:
-            bar.update()
+    J_opt = np.where(res.found, res.optimum, np.nan).astype(np.float32)
     buf = _io.BytesIO()
     np.savez(buf, J_opt=J_opt, set_sha256=np.asarray(digest))
     atomic_write_bytes(cache, buf.getvalue())
