@@ -5,6 +5,7 @@
     python -m experiments table3                 # Table 3 (held-out s1 plans of every method)
     python -m experiments timing                 # Tables 4-5 (solve time and CPU utilisation vs paths per pair)
     python -m experiments weights                # Figs 11-14 (cost weights)
+    python -m experiments plasticity             # the task-switch study of NPE's plasticity claim
     python -m experiments report                 # experiments/REPORT.md from the results on disk
 
 Every subcommand takes ``--budget quick|full`` (see :mod:`experiments.suite`); ``all`` runs them in the order
@@ -27,7 +28,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {"curves": script("curves"), "ablation": script("curves", "--figure", "ablation"),
                 "table3": script("table3"), "timing": script("solve_time"), "weights": script("cost_weights"),
-                "report": script("report")}
+                "plasticity": script("plasticity"), "report": script("report")}
     if not argv or argv[0] not in (*commands, "all"):
         print(__doc__)
         return 2
@@ -35,7 +36,7 @@ def main(argv=None) -> int:
     if name != "all":
         commands[name](rest)
         return 0
-    for step in ("curves", "ablation", "table3", "timing", "weights"):
+    for step in ("curves", "ablation", "table3", "timing", "weights", "plasticity"):
         print(f"== python -m experiments {step} {' '.join(rest)}", flush=True)
         commands[step](rest)
     if "quick" not in rest:

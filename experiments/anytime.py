@@ -179,7 +179,7 @@ def draw(summary: dict, out: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from wta_jax.render import _save
+    from wta_jax.render import save_figure
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     by = {}
@@ -201,7 +201,7 @@ def draw(summary: dict, out: str) -> None:
     ax.set_title(f"{summary['family']}: {summary['count']} held-out Helsinki scenarios")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def markdown(summaries: list[dict]) -> str:

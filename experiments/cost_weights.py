@@ -150,7 +150,7 @@ def main(argv=None):
 
 
 def draw_parts(doc: dict, out: str) -> None:
-    from wta_jax.render import plt
+    from wta_jax.render import plt, save_figure
 
     planners = list(doc["settings"][0]["planners"])
     fig, axes = plt.subplots(1, len(doc["settings"]), figsize=(3 * len(doc["settings"]), 3.2), sharey=True,
@@ -168,10 +168,7 @@ def draw_parts(doc: dict, out: str) -> None:
     axes[0].set_ylabel(f"mean over {doc['heldout_scenarios']} held-out s1")
     axes[-1].legend(fontsize=7)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    fig.savefig(out + ".tmp.png", dpi=110)
-    plt.close(fig)
-    os.replace(out + ".tmp.png", out)
+    save_figure(fig, out, dpi=110)
 
 
 def markdown(doc: dict) -> str:

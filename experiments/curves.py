@@ -82,7 +82,7 @@ def markdown(doc: dict, name: str, cmd: str) -> str:
 
 
 def draw(doc: dict, out: str) -> None:
-    from wta_jax.render import plt
+    from wta_jax.render import plt, save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax in axes:
@@ -103,10 +103,7 @@ def draw(doc: dict, out: str) -> None:
     axes[1].set_title("the same, linear, near the optimum", fontsize=9)
     axes[1].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    fig.savefig(out + ".tmp.png", dpi=120)
-    plt.close(fig)
-    os.replace(out + ".tmp.png", out)
+    save_figure(fig, out, dpi=120)
 
 
 def main(argv=None):

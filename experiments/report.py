@@ -21,7 +21,7 @@ INCLUDE = re.compile(r"^<!-- include: (?P<name>[\w.-]+) -->$")
 
 
 ARTEFACTS = ("fig5_comparison_s1", "fig6_comparison_s2", "fig7_comparison_s3", "fig8_ablation_s1",
-             "fig9_ablation_s2", "fig10_ablation_s3", "table3", "table4_5", "fig11_14_weights")
+             "fig9_ablation_s2", "fig10_ablation_s3", "table3", "table4_5", "fig11_14_weights", "plasticity")
 
 
 def wall_times(results: str) -> list[str]:
@@ -45,6 +45,11 @@ def wall_times(results: str) -> list[str]:
         seeds = doc.get("weights_seeds", doc.get("seeds"))  # the cost-weight runs train fewer seeds
         budget = (f"{seeds} seeds x {doc.get('env_steps_per_seed', 0):,} steps" if runs else
                   f"{doc.get('repeats', '')} repeats")
+        if "study" in doc:  # the plasticity study: every network in one program per architecture
+            st = doc["study"]
+            budget = (f"{len(doc['rounds'])} rounds x {st['updates']} updates, {len(doc['conditions'])} conditions x "
+                      f"{st['seeds']} seeds")
+            trained = f"{sum(r['seconds'] for r in doc['rounds']) / 60:.1f} min (all rounds)"
         lines.append(f"| {name} | {budget} | {trained} | {script} |")
     return lines
 

@@ -86,20 +86,33 @@ def sets_folder(budget: Budget) -> str:
 
 
 def make_set(family: str, count: int, seed: int, folder: str, map_path: str | None = None, prefix: str = "",
-             paths: int | None = None) -> str:
-    """A scenario set on ``map_path`` (default: the bundled map), made once in ``folder`` and then reused.
-    Made in a child process: drawing scenarios forks workers, which must not happen in a process running JAX."""
+             paths: int | None = None, units: int | None = None, targets: int | None = None,
+             in_process: bool = False) -> str:
+    """A scenario set on ``map_path`` (default: the bundled map), made once in ``folder`` and then reused;
+    ``paths``, ``units``, ``targets``: the family's sizes overridden (``wta prep``'s options).
+    Made in a child process with a worker per core (forking workers must not happen in a process running JAX),
+    or, ``in_process`` (tiny sets: no child to start), here with one worker."""
     tag = prefix or ("heldout" if map_path is None else os.path.splitext(os.path.basename(map_path))[0])
-    out = os.path.join(folder, f"{tag}_{family}{'' if paths is None else f'_L{paths}'}_{count}_{seed}.npz")
+    sizes = "".join(f"_{k}{v}" for k, v in (("N", units), ("K", targets), ("L", paths)) if v is not None)
+    out = os.path.join(folder, f"{tag}_{family}{sizes}_{count}_{seed}.npz")
     if os.path.exists(out):
         return out
     os.makedirs(folder, exist_ok=True)
+    if in_process:
+        from preprocessing.scenarios import generate_set, load_map, write_set
+        from wta_jax.params import Params
+
+        p = Params().to_dict()
+        write_set(out, generate_set(load_map(map_path, p), family, count, seed, p, paths=paths, units=units,
+                                    targets=targets, workers=1, progress=False))
+        return out
     code = ("import sys, os; sys.path.insert(0, %r)\n"
             "from preprocessing.scenarios import generate_set, load_map, write_set\n"
             "from wta_jax.params import Params\n"
             "p = Params().to_dict()\n"
-            "write_set(%r, generate_set(load_map(%r, p), %r, %d, %d, p, paths=%r, workers=os.cpu_count() or 1))\n"
-            % (ROOT, out, map_path, family, count, seed, paths))
+            "write_set(%r, generate_set(load_map(%r, p), %r, %d, %d, p, paths=%r, units=%r, targets=%r,\n"
+            "                           workers=os.cpu_count() or 1))\n"
+            % (ROOT, out, map_path, family, count, seed, paths, units, targets))
     subprocess.run([sys.executable, "-c", code], check=True)
     return out
 

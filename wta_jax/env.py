@@ -96,12 +96,17 @@ class StepInfo(NamedTuple):
 class EnvData:
     """A scenario set on the device: batched :class:`Scenario` and :class:`Derived` (leading axis ``S``), the
     step-independent part of the ``later`` observation (:func:`later_table`, ``[S, N, K, F]``) and each
-    scenario's exact optimum ``J_opt [S]`` where known (NaN elsewhere; for :func:`normalised_reward`)."""
+    scenario's exact optimum ``J_opt [S]`` where known (NaN elsewhere; for :func:`normalised_reward`).
+
+    ``option_order [O]`` (int, optional): a permutation of the option features; where given, every observation's
+    ``options[..., f]`` is feature ``option_order[f]`` (the plasticity study's control task: the same problem
+    in a code the network must learn anew). ``None``, the default, is the features in their documented order."""
 
     scen: Scenario
     der: Derived
     later: chex.Array
     J_opt: chex.Array
+    option_order: chex.Array | None = None
 
     @property
     def num_scenarios(self) -> int:
@@ -247,6 +252,8 @@ class AssignmentEnv:
             jnp.broadcast_to(zs[:, None] / jnp.maximum(jnp.sum(zs * tm) / kreal, 1e-6), (K, L)),
         ], axis=-1)
         optf = jnp.where(opt[..., None], optf, 0.0)
+        if self.data.option_order is not None:
+            optf = optf[..., self.data.option_order]
         F = old.F
         need = jnp.maximum(0.0, p.z_min * zs - F) * tm
         later_f, reach = self._later(state)

@@ -186,7 +186,8 @@ def reorder_units(data: EnvData, index: chex.Array, perm: chex.Array) -> EnvData
         return tree.replace(**out)
 
     return EnvData(scen=take(data.scen, _UNIT_AXIS["scen"]), der=take(data.der, _UNIT_AXIS["der"]),
-                   later=jax.vmap(lambda a, p_: a[p_])(data.later[index], perm), J_opt=data.J_opt[index])
+                   later=jax.vmap(lambda a, p_: a[p_])(data.later[index], perm), J_opt=data.J_opt[index],
+                   option_order=data.option_order)
 
 
 def _to_set_order(x: chex.Array, perm: chex.Array) -> chex.Array:

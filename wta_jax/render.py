@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+import os
 from typing import Mapping, Sequence
 
 import matplotlib
@@ -17,11 +18,16 @@ TYPE_MARKERS = {0: ("*", "command (zh)"), 1: ("s", "logistics (hq)"), 2: ("D", "
                 3: ("^", "support (bz)")}
 
 
-def _save(fig, out: str) -> None:
+def save_figure(fig, out: str, dpi: int = 130) -> str:
+    """Write ``fig`` as the PNG ``out`` (its folder made; a temporary file, then renamed), close it, return ``out``."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
+    folder = os.path.dirname(out)
+    if folder:
+        os.makedirs(folder, exist_ok=True)
     atomic_write_bytes(out, buf.getvalue())
+    return out
 
 
 def _map_extent(data: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
@@ -89,7 +95,7 @@ def render_scenario(data: Mapping[str, np.ndarray], index: int, out: str,
     ax.ticklabel_format(useOffset=False, style="plain")
     ax.tick_params(labelsize=7)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.9)
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def render_curves(rows: Sequence[Mapping[str, float]], out: str, keys: Sequence[str] = ("mean_return",
@@ -111,7 +117,7 @@ def render_curves(rows: Sequence[Mapping[str, float]], out: str, keys: Sequence[
         ax.grid(alpha=0.3, which="both")
     axes[-1, 0].set_xlabel("env steps")
     axes[0, 0].set_title(title)
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def render_diagnostics(rows: Sequence[Mapping[str, float]], out: str, title: str = "plasticity diagnostics") -> None:
@@ -140,7 +146,7 @@ def render_diagnostics(rows: Sequence[Mapping[str, float]], out: str, title: str
         ax.legend(fontsize=7, ncol=4, loc="best")
     axes[-1, 0].set_xlabel("env steps")
     axes[0, 0].set_title(title)
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 __all__ = ["render_scenario", "render_curves", "render_diagnostics", "TYPE_NAMES"]

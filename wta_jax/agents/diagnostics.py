@@ -46,12 +46,16 @@ def mean_abs(h: chex.Array, w: chex.Array | None = None) -> chex.Array:
     return (jnp.abs(hw) * ww[:, None]).sum(0) / jnp.maximum(ww.sum(), 1e-8)
 
 
-def dormant_share(h: chex.Array, w: chex.Array | None = None, tau: float = DORMANT_TAU) -> chex.Array:
-    """The share of the layer's units whose normalised activity ``E|h_i| / mean_k E|h_k|`` is at most ``tau``
-    (a layer that is silent everywhere counts as all dormant)."""
+def dormant_units(h: chex.Array, w: chex.Array | None = None, tau: float = DORMANT_TAU) -> chex.Array:
+    """``[F]`` bool: the layer's units whose normalised activity ``E|h_i| / mean_k E|h_k|`` is at most ``tau``
+    (a layer that is silent everywhere is all dormant)."""
     a = mean_abs(h, w)
-    score = a / jnp.maximum(a.mean(), 1e-12)
-    return jnp.mean(score <= tau)
+    return a / jnp.maximum(a.mean(), 1e-12) <= tau
+
+
+def dormant_share(h: chex.Array, w: chex.Array | None = None, tau: float = DORMANT_TAU) -> chex.Array:
+    """The share of the layer's units that are dormant (:func:`dormant_units`)."""
+    return jnp.mean(dormant_units(h, w, tau))
 
 
 def saturated_share(h: chex.Array, w: chex.Array | None = None, level: float = SATURATION) -> chex.Array:
@@ -93,7 +97,8 @@ COLUMNS = (tuple(f"dormant_{name}" for name, _, _ in LAYERS)
            + tuple(f"norm_{g}" for g in GROUPS) + tuple(f"change_{g}" for g in GROUPS) + ("grad_norm",))
 
 
-def _lookup(tree, path):
+def sown(tree, path):
+    """The value sown at ``path`` of an ``intermediates`` collection."""
     for p in path:
         tree = tree[p]
     return tree[0]  # sow keeps a tuple of the values sown
@@ -105,12 +110,12 @@ def layer_diagnostics(intermediates: dict, obs, recurrent: bool) -> dict:
     ``intermediates`` of one forward pass on ``obs``."""
     out = {}
     for name, path, mask in LAYERS:
-        h = _lookup(intermediates, path)
+        h = sown(intermediates, path)
         out[f"dormant_{name}"] = dormant_share(h, None if mask is None else mask(obs))
-    ctx = _lookup(intermediates, ("encoder", "context_act"))
+    ctx = sown(intermediates, ("encoder", "context_act"))
     out["saturated_gru"] = saturated_share(ctx) if recurrent else jnp.zeros(())
     out["srank_context"] = srank(ctx).astype(jnp.float32)
-    out["srank_summary"] = srank(_lookup(intermediates, ("encoder", "summary_act"))).astype(jnp.float32)
+    out["srank_summary"] = srank(sown(intermediates, ("encoder", "summary_act"))).astype(jnp.float32)
     return out
 
 

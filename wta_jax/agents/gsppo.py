@@ -106,7 +106,8 @@ def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
 
 
 def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callable]:
-    """``init(key, data) -> RunnerState`` and ``update(runner, data) -> (runner, metrics)`` (one update).
+    """``init(key, data) -> RunnerState`` and ``update(runner, data, npe_scale=1) -> (runner, metrics)`` (one
+    update; ``npe_scale`` multiplies the configured NPE betas and may be traced).
 
     The environment is the policy's own (:meth:`TrainConfig.policy_env`: the training penalty weight and the
     cover penalty); ``data`` holds derived quantities that do not depend on either.
@@ -155,7 +156,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         approx_kl = ((ratio - 1) - (logp - seq.log_prob)).mean()
         return total, (actor, critic, entropy, approx_kl)
 
-    def update(runner: RunnerState, data: EnvData) -> tuple[RunnerState, dict]:
+    def update(runner: RunnerState, data: EnvData, npe_scale=1.0) -> tuple[RunnerState, dict]:
         env = env_of(data)
         lr, ent_coef = schedules(cfg, runner.update)
 
@@ -216,7 +217,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         (params, opt_state), aux = jax.lax.scan(epoch, (runner.params, opt_state),
                                                 jax.random.split(k_epochs, cfg.update_epochs))
         if cfg.use_npe:
-            params = npe(params, init_params(k_npe, runner.obs), cfg.npe_betas)
+            params = npe(params, init_params(k_npe, runner.obs), cfg.npe_betas, npe_scale)
         runner = runner.replace(params=params, opt_state=opt_state, key=key, update=runner.update + 1)
         n_done = jnp.maximum(traj.done.sum(), 1)
         actor, critic, entropy, kl, grad_norm = (x.mean() for x in aux)

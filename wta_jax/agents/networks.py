@@ -36,8 +36,11 @@ NEG_INF = -1e9
 
 
 class MLP(nn.Module):
+    """Dense layers, ReLU between them (after a layer normalisation where ``layer_norm``), the last linear."""
+
     features: tuple[int, ...]
     final_scale: float = 1.0
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x):
@@ -46,7 +49,7 @@ class MLP(nn.Module):
             scale = self.final_scale if last else jnp.sqrt(2.0)
             x = nn.Dense(f, kernel_init=orthogonal(scale), bias_init=nn.initializers.zeros)(x)
             if not last:
-                x = nn.relu(x)
+                x = nn.relu(nn.LayerNorm(name=f"LayerNorm_{i}")(x) if self.layer_norm else x)
                 self.sow("intermediates", f"hidden{i}_act", x)  # plasticity diagnostics (a no-op unless collected)
         return x
 
@@ -62,10 +65,12 @@ class Embedding(NamedTuple):
 
 
 class Encoder(nn.Module):
-    """Embeddings (:meth:`embed`, any leading batch shape) and the EHR memory (:meth:`memory`, one step)."""
+    """Embeddings (:meth:`embed`, any leading batch shape) and the EHR memory (:meth:`memory`, one step).
+    ``layer_norm``: a layer normalisation before each ReLU (not inside the GRU)."""
 
     hidden: int
     recurrent: bool
+    layer_norm: bool = False
 
     def setup(self):
         H = self.hidden
@@ -78,18 +83,24 @@ class Encoder(nn.Module):
             self.ehr = nn.GRUCell(H, recurrent_kernel_init=orthogonal())
         else:
             self.ehr_free = MLP((H,))
+        if self.layer_norm:
+            self.unit_norm, self.later_norm, self.target_norm, self.summary_norm, self.context_norm = (
+                nn.LayerNorm() for _ in range(5))
+
+    def _relu(self, name: str, x: chex.Array) -> chex.Array:
+        return nn.relu(getattr(self, f"{name}_norm")(x) if self.layer_norm else x)
 
     def embed(self, obs: Observation) -> Embedding:
-        unit = nn.relu(self.unit(obs.unit))  # [..., H]
+        unit = self._relu("unit", self.unit(obs.unit))  # [..., H]
         self.sow("intermediates", "unit_act", unit)
         # The units still to come, a set per target: masked mean and max over units of a shared embedding.
-        lat = nn.relu(self.later(obs.later))  # [..., N, K, H]
+        lat = self._relu("later", self.later(obs.later))  # [..., N, K, H]
         lmask = obs.later[..., :1] > 0  # [..., N, K, 1]
         lat = jnp.where(lmask, lat, 0.0)
         self.sow("intermediates", "later_act", lat)
         lat_mean = lat.sum(-3) / jnp.maximum(lmask.sum(-3), 1)
         lat_max = lat.max(-3)  # embeddings are >= 0: 0 stands for "none"
-        tgt = nn.relu(self.target(jnp.concatenate([obs.targets, lat_mean, lat_max], -1)))  # [..., K, H]
+        tgt = self._relu("target", self.target(jnp.concatenate([obs.targets, lat_mean, lat_max], -1)))  # [..., K, H]
         self.sow("intermediates", "target_act", tgt)
         opt = self.option(obs.options)  # [..., K, L, H], linear: the scorer adds to it
         tmask = obs.targets[..., -2:-1]  # [..., K, 1] target mask feature
@@ -97,14 +108,14 @@ class Encoder(nn.Module):
         omask = obs.action_mask[..., 1:].reshape(opt.shape[:-1])[..., None]
         opt_pool = jnp.where(omask, nn.relu(opt), NEG_INF).max(axis=(-3, -2))
         opt_pool = jnp.where(omask.any(axis=(-3, -2)), opt_pool, 0.0)
-        x = nn.relu(self.summary(jnp.concatenate([unit, tgt_pool, opt_pool, obs.reserve], -1)))
+        x = self._relu("summary", self.summary(jnp.concatenate([unit, tgt_pool, opt_pool, obs.reserve], -1)))
         self.sow("intermediates", "summary_act", x)
         return Embedding(unit=unit, targets=tgt, options=opt, x=x)
 
     def memory(self, h: chex.Array, x: chex.Array, reset: chex.Array) -> tuple[chex.Array, chex.Array]:
         """One step of the EHR: ``(h [B, H], x [B, H], reset [B]) -> (h', context [B, H])``."""
         if not self.recurrent:
-            ctx = nn.relu(self.ehr_free(x))
+            ctx = self._relu("context", self.ehr_free(x))
             self.sow("intermediates", "context_act", ctx)
             return h, ctx
         h = jnp.where(reset[..., None], jnp.zeros_like(h), h)  # EHR state reset at episode start
@@ -120,11 +131,12 @@ class ActorCritic(nn.Module):
 
     hidden: int = 64
     recurrent: bool = True
+    layer_norm: bool = False  # before every ReLU (the plasticity study's condition)
 
     def setup(self):
-        self.encoder = Encoder(self.hidden, self.recurrent)
-        self.policy = Policy(self.hidden)
-        self.value = MLP((self.hidden, 1), final_scale=1.0)
+        self.encoder = Encoder(self.hidden, self.recurrent, self.layer_norm)
+        self.policy = Policy(self.hidden, self.layer_norm)
+        self.value = MLP((self.hidden, 1), final_scale=1.0, layer_norm=self.layer_norm)
 
     def initial_carry(self, batch: int) -> chex.Array:
         return jnp.zeros((batch, self.hidden))
@@ -160,6 +172,7 @@ class Policy(nn.Module):
     """
 
     hidden: int
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, unit, tgt, opt, ctx, reserve):
@@ -167,10 +180,11 @@ class Policy(nn.Module):
         dense = lambda name, bias=False: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
                                                   kernel_init=orthogonal(jnp.sqrt(2.0)))
         x = opt + dense("target_in", True)(tgt)[..., None, :] + dense("context_in")(ctx)[..., None, None, :]
-        hidden = nn.relu(x)
+        hidden = nn.relu(nn.LayerNorm(name="scorer_norm")(x) if self.layer_norm else x)
         self.sow("intermediates", "scorer_act", hidden)
         score = nn.Dense(1, kernel_init=orthogonal(0.01), name="option_out")(hidden)[..., 0]
-        res = MLP((H, 1), final_scale=0.01, name="reserve_scorer")(jnp.concatenate([unit, ctx, reserve], -1))[..., 0]
+        res = MLP((H, 1), final_scale=0.01, layer_norm=self.layer_norm, name="reserve_scorer")(
+            jnp.concatenate([unit, ctx, reserve], -1))[..., 0]
         return score, res  # [..., K, L], [...]
 
 

@@ -17,12 +17,14 @@ from typing import Mapping
 import jax
 
 
-def npe(params, fresh, betas: Mapping[str, float]):
-    """Blend each group of ``params`` towards ``fresh`` (same tree structure) by its ``beta``."""
+def npe(params, fresh, betas: Mapping[str, float], scale: float | jax.Array = 1.0):
+    """Blend each group of ``params`` towards ``fresh`` (same tree structure) by its ``beta`` times ``scale``
+    (a traced scale lets one program vmap over NPE strengths; ``scale = 0`` is the identity, exactly)."""
     inner = dict(params["params"])
     for group, beta in betas.items():
         if beta == 0.0:
             continue
-        inner[group] = jax.tree_util.tree_map(lambda p, f: (1.0 - beta) * p + beta * f, inner[group],
+        b = beta * scale
+        inner[group] = jax.tree_util.tree_map(lambda p, f: (1.0 - b) * p + b * f, inner[group],
                                               fresh["params"][group])
     return {**params, "params": inner}

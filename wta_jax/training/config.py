@@ -92,6 +92,7 @@ class TrainConfig(CommonConfig):
     npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
     npe_policy: float = _f(1e-3, "NPE beta of the policy head")
     npe_value: float = _f(1e-3, "NPE beta of the value head")
+    layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
     diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
                                  "off: their columns hold NaN)")
 
@@ -124,7 +125,7 @@ class TrainConfig(CommonConfig):
     def network(self):
         from wta_jax.agents.networks import ActorCritic
 
-        return ActorCritic(hidden=self.hidden, recurrent=self.recurrent)
+        return ActorCritic(hidden=self.hidden, recurrent=self.recurrent, layer_norm=self.layer_norm)
 
 
 @dataclasses.dataclass(frozen=True)
