@@ -108,10 +108,10 @@ class Study:
 # The full budget's round length: a fresh network on round 1 (beta1 = 0.7) at these sizes, 10 seeds, 160 updates
 # (`wta train --algo ppo-ehr --num-envs 32 --num-steps 8 --seq-len 4 --num-minibatches 4 --hidden 32`), had a
 # training normalised reward of -0.105 at 40 updates, -0.042 at 100 and -0.034 at 160: 100 updates is where
-# its curve has flattened to within a point of its value 60 updates later. Ten rounds (each kind back at least
-# twice, every beta once) keep the 110 networks within about an hour of this 2-core CPU.
+# its curve has flattened to within a point of its value 60 updates later. Twenty rounds (each kind six or seven
+# times, every beta at least once) took the 110 networks about 50 minutes of this 2-core CPU.
 STUDIES = {
-    "full": Study(rounds=10, updates=100, seeds=10, train_count=256, heldout_count=64, num_envs=32, hidden=32),
+    "full": Study(rounds=20, updates=100, seeds=10, train_count=256, heldout_count=64, num_envs=32, hidden=32),
     "quick": Study(rounds=3, updates=2, seeds=2, train_count=8, heldout_count=4, num_envs=8, hidden=8,
                    num_minibatches=2),
 }
@@ -322,8 +322,10 @@ def run(study: Study, budget: suite.Budget, conditions=CONDITIONS, progress: boo
     if os.path.exists(config_path):
         with open(config_path) as fh:
             old = json.load(fh)
-        if {k: old.get(k) for k in ("study", "sizes", "conditions")} != {k: record[k] for k in
-                                                                        ("study", "sizes", "conditions")}:
+        # Round r's task depends on r alone, so a study may be extended by more rounds: all else must agree.
+        same = lambda d: {**d, "study": {**d["study"], "rounds": None}}  # noqa: E731
+        if ({k: same(old).get(k) for k in ("study", "sizes", "conditions")}
+                != {k: same(record)[k] for k in ("study", "sizes", "conditions")}):
             raise SystemExit(f"{folder} holds a study of another configuration; move it away or pass --runs")
     atomic_write_text(config_path, json.dumps(record, indent=2) + "\n")
 
@@ -404,6 +406,16 @@ def analyse(doc: dict) -> dict:
                 per_seed = d[rows].mean(0)[None]  # [1, seeds]
                 s_lo, s_hi = suite.bootstrap_interval(per_seed)
                 summary[what] = {"mean": float(per_seed.mean()), "lo": float(s_lo[0]), "hi": float(s_hi[0])}
+        if later.sum() >= 2:  # the trend: each seed's least-squares slope over rounds 2 onwards, per 10 rounds
+            r = np.arange(len(kinds))[later]
+            slope = 10 * np.polyfit(r, d[later], 1)[0][None]  # [1, seeds]
+            t_lo, t_hi = suite.bootstrap_interval(slope)
+            summary["trend_per_10_rounds"] = {"mean": float(slope.mean()), "lo": float(t_lo[0]),
+                                              "hi": float(t_hi[0])}
+        if "warm" in {x["name"] for x in doc["conditions"]} and later.any():  # the same, against warm start
+            per_seed = (_table(doc, c["name"]) - _table(doc, "warm"))[later].mean(0)[None]
+            w_lo, w_hi = suite.bootstrap_interval(per_seed)
+            summary["minus_warm"] = {"mean": float(per_seed.mean()), "lo": float(w_lo[0]), "hi": float(w_hi[0])}
         out[c["name"]] = {"difference": {"mean": d.mean(1).tolist(), "lo": lo.tolist(), "hi": hi.tolist()},
                           "gap": _table(doc, c["name"]).mean(1).tolist(), "summary": summary}
     return out
@@ -432,11 +444,15 @@ def markdown(doc: dict) -> str:
              "Held-out greedy gap minus the fresh network's on the same round and seed, percentage points, mean "
              "over rounds 2 onwards and its 95 % bootstrap interval over seeds (negative: better than a fresh "
              "network); the mean gap itself over every round; end-of-round diagnostics averaged over rounds 2 "
-             "onwards.",
+             "onwards, the encoder's weight norm at the end of the last round. Trend: the least-squares slope of "
+             "that difference over rounds 2 onwards, points per 10 rounds (positive: falling behind the fresh "
+             "network as rounds go on, the mark of plasticity loss). Minus warm: the same difference against the warm "
+             "network instead of the fresh one (what an intervention adds to warm start).",
              "",
-             "| condition | mean gap % | minus fresh: rounds 2+ | weights | map | code | last cycle | dormant "
-             "share | GRU saturated | srank context | ReDo share at switch |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| condition | mean gap % | minus fresh: rounds 2+ | trend per 10 rounds | minus warm | weights | "
+             "map | code | last cycle | dormant share | GRU saturated | srank context | encoder norm | "
+             "ReDo share at switch |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in doc["conditions"]:
         n = c["name"]
         s = an[n]["summary"]
@@ -444,11 +460,13 @@ def markdown(doc: dict) -> str:
         dormant = np.mean([[e[k] for k in DORMANT] for e in ends])
         sat = np.mean([e["saturated_gru"] for e in ends])
         srank = np.mean([e["srank_context"] for e in ends])
+        norm = rounds[-1]["conditions"][n]["end"]["norm_encoder"]
         share = np.mean([np.mean(r["conditions"][n]["redo_share"]) for r in rounds[1:]]) if len(rounds) > 1 else 0
         lines.append(f"| {n} | {100 * np.mean(an[n]['gap']):.2f} | {_pp(s.get('after_first'))} | "
-                     f"{_pp(s.get('weights'))} | {_pp(s.get('map'))} | {_pp(s.get('code'))} | "
-                     f"{_pp(s.get('last_cycle'))} | {100 * dormant:.1f} % | {100 * sat:.1f} % | {srank:.1f} | "
-                     f"{100 * share:.1f} % |")
+                     f"{_pp(s.get('trend_per_10_rounds'))} | {_pp(s.get('minus_warm'))} | {_pp(s.get('weights'))} | "
+                     f"{_pp(s.get('map'))} | "
+                     f"{_pp(s.get('code'))} | {_pp(s.get('last_cycle'))} | {100 * dormant:.1f} % | {100 * sat:.1f} % | "
+                     f"{srank:.1f} | {norm:.1f} | {100 * share:.1f} % |")
     lines += ["", "![the main figure](plasticity.png)", "", "![diagnostics](plasticity_diagnostics.png)", "",
               "![training curves](plasticity_curves.png)", ""]
     lines += ["", "Per round (held-out gap %, mean over seeds):", "",
@@ -474,7 +492,12 @@ def draw(doc: dict, stem: str) -> list[str]:
     names = [c["name"] for c in doc["conditions"]]
     an = doc["analysis"]
 
+    # A condition whose gaps run far above the fresh network's (a broken one) would flatten every other line:
+    # it is left off the axes' range and named in a note.
+    fresh_gap = max(np.mean(an["fresh"]["gap"]), 1e-6)
+    off = [n for n in names if np.mean(an[n]["gap"]) > 5 * fresh_gap]
     fig, axes = plt.subplots(1, 2, figsize=(14, 5))
+    ranges = ([], [])
     for n in names:
         colour, ls = STYLE.get(n, ("grey", "-"))
         d = an[n]["difference"]
@@ -482,6 +505,17 @@ def draw(doc: dict, stem: str) -> list[str]:
             axes[0].plot(x, 100 * np.asarray(d["mean"]), ls, color=colour, marker="o", ms=3, label=n)
             axes[0].fill_between(x, 100 * np.asarray(d["lo"]), 100 * np.asarray(d["hi"]), color=colour, alpha=0.1)
         axes[1].plot(x, 100 * np.asarray(an[n]["gap"]), ls, color=colour, marker="o", ms=3, label=n)
+        if n not in off:
+            ranges[0].extend(100 * np.asarray(d["lo"] + d["hi"]))
+            ranges[1].extend(100 * np.asarray(an[n]["gap"]))
+    for ax, values in zip(axes, ranges):
+        lo, hi = min(values), max(values)
+        pad = 0.1 * (hi - lo) + 1e-3
+        ax.set_ylim(lo - pad, hi + pad)
+        if off:
+            ax.text(0.01, 0.01, "off the scale (mean gap %s): %s" % (
+                ", ".join(f"{100 * np.mean(an[n]['gap']):.1f} %" for n in off), ", ".join(off)),
+                transform=ax.transAxes, fontsize=7, va="bottom")
     axes[0].axhline(0, color="k", lw=0.8)
     axes[0].set_ylabel("held-out gap minus the fresh network's (points)")
     axes[1].set_ylabel("held-out greedy gap (%)")
@@ -490,6 +524,7 @@ def draw(doc: dict, stem: str) -> list[str]:
         ax.set_xlabel("round (task)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=2)
+    axes[1].legend(fontsize=7, ncol=2)
     axes[0].set_title("plasticity: a warm network's gap above a fresh one's (95 % CI over seeds)")
     axes[1].set_title("the gaps themselves")
     paths = [save_figure(fig, f"{stem}.png")]
@@ -502,30 +537,46 @@ def draw(doc: dict, stem: str) -> list[str]:
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
     for ax, (title, get) in zip(axes.ravel(), panels):
         for n in names:
+            if n in off:
+                continue
             colour, ls = STYLE.get(n, ("grey", "-"))
             ax.plot(x, [get(r["conditions"][n]["end"]) for r in rounds], ls, color=colour, marker="o", ms=3, label=n)
         ax.set_title(title, fontsize=10)
         ax.set_xticks(x, ticks, fontsize=6)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=6, ncol=2)
-    fig.suptitle("end-of-round diagnostics (mean over seeds, last fifth of each round's updates)")
+    fig.suptitle("end-of-round diagnostics (mean over seeds, last fifth of each round's updates)"
+                 + (f"; not drawn: {', '.join(off)}" if off else ""))
     paths.append(save_figure(fig, f"{stem}_diagnostics.png"))
 
     fig, ax = plt.subplots(figsize=(14, 4.5))
     per = len(rounds[0]["conditions"][names[0]]["curve"])
     for n in names:
+        if n in off:
+            continue
         colour, ls = STYLE.get(n, ("grey", "-"))
         y = np.concatenate([r["conditions"][n]["curve"] for r in rounds])
         ax.plot(np.arange(len(y)), y, ls, color=colour, lw=1, label=n)
     for r in range(1, len(rounds)):
         ax.axvline(r * per, color="grey", lw=0.5)
     ax.set_xlabel("update (a grey line at each switch)")
-    ax.set_ylabel("normalised reward of training episodes")
+    ax.set_ylabel("normalised reward of training episodes" + (f" (not drawn: {', '.join(off)})" if off else ""))
     ax.set_ylim(bottom=max(ax.get_ylim()[0], -1.0))
     ax.legend(fontsize=7, ncol=4)
     ax.grid(alpha=0.3)
     paths.append(save_figure(fig, f"{stem}_curves.png"))
     return paths
+
+
+def rounded(x, digits: int = 4):
+    """``x`` (nested lists and dicts) with its floats to ``digits`` significant digits: a smaller result file."""
+    if isinstance(x, float):
+        return float(f"{x:.{digits}g}") if np.isfinite(x) else x
+    if isinstance(x, dict):
+        return {k: rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [rounded(v, digits) for v in x]
+    return x
 
 
 def main(argv=None) -> dict:
@@ -540,7 +591,10 @@ def main(argv=None) -> dict:
     started = time.perf_counter()
     doc = run(STUDIES[budget.name], budget, chosen)
     doc["analysis"] = analyse(doc)
-    suite.write_result(budget, NAME, doc, markdown(doc), started=started)
+    doc["study_seconds"] = sum(r["seconds"] for r in doc["rounds"])  # the rounds' own time, over every session
+    doc = {k: (v if k in ("study", "sizes", "conditions", "versions", "schedule") else rounded(v))
+           for k, v in doc.items()}
+    suite.write_result(budget, NAME, doc, markdown(doc), started=started, compact=True)
     for path in draw(doc, os.path.join(budget.results, NAME)):
         print(f"wrote {path}")
     return doc

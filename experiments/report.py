@@ -49,7 +49,8 @@ def wall_times(results: str) -> list[str]:
             st = doc["study"]
             budget = (f"{len(doc['rounds'])} rounds x {st['updates']} updates, {len(doc['conditions'])} conditions x "
                       f"{st['seeds']} seeds")
-            trained = f"{sum(r['seconds'] for r in doc['rounds']) / 60:.1f} min (all rounds)"
+            trained = "every network in one program per architecture"
+            script = f"{doc['study_seconds'] / 60:.1f} min (the rounds)"
         lines.append(f"| {name} | {budget} | {trained} | {script} |")
     return lines
 

@@ -210,9 +210,11 @@ def greedy_scores(policy_path: str, p, data, exact) -> dict:
 
 
 # --------------------------------------------------------------------------------------------- result files
-def write_result(budget: Budget, name: str, doc: dict, markdown: str, started: float | None = None) -> None:
+def write_result(budget: Budget, name: str, doc: dict, markdown: str, started: float | None = None,
+                 compact: bool = False) -> None:
     """``<results>/<name>.json`` and ``.md``, each written to a temporary file, then renamed; ``started``
-    (``time.perf_counter()`` at the script's start) records the script's wall time as ``script_seconds``."""
+    (``time.perf_counter()`` at the script's start) records the script's wall time as ``script_seconds``;
+    ``compact``: the JSON on one line (long per-update series), indented otherwise."""
     import time
 
     from wta_jax.io import atomic_write_text
@@ -221,7 +223,8 @@ def write_result(budget: Budget, name: str, doc: dict, markdown: str, started: f
         doc["script_seconds"] = time.perf_counter() - started
 
     os.makedirs(budget.results, exist_ok=True)
-    atomic_write_text(os.path.join(budget.results, f"{name}.json"), json.dumps(doc, indent=2) + "\n")
+    text = json.dumps(doc, separators=(",", ":")) if compact else json.dumps(doc, indent=2)
+    atomic_write_text(os.path.join(budget.results, f"{name}.json"), text + "\n")
     atomic_write_text(os.path.join(budget.results, f"{name}.md"), markdown.rstrip() + "\n")
     print(markdown, flush=True)
 

@@ -89,7 +89,10 @@ class TrainConfig(CommonConfig):
     ent_end: float = _f(0.001, "entropy bonus at the last update")
     lr_start: float = _f(1e-3, "learning rate at the first update")
     lr_end: float = _f(1e-4, "learning rate at the last update")
-    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included)")
+    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included). 1e-3 per group, kept after the task-switch "
+                                  "study (experiments/REPORT.md): no effect on plans there or in the ablation, it "
+                                  "stops the weight norm's growth; 1e-2 cost plans and collapsed the context's rank, "
+                                  "1e-1 stopped learning")
     npe_policy: float = _f(1e-3, "NPE beta of the policy head")
     npe_value: float = _f(1e-3, "NPE beta of the value head")
     layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
