@@ -130,7 +130,9 @@ QUICK_CONDITIONS = ("warm", "npe", "shrink_perturb", "redo")  # one architecture
 def quick(tmp_path_factory):
     base = tmp_path_factory.mktemp("plasticity")
     args = ["--budget", "quick", "--runs", str(base / "runs"), "--results", str(base / "results")]
-    return plasticity.main([*args, "--conditions", *QUICK_CONDITIONS]), base
+    yield plasticity.main([*args, "--conditions", *QUICK_CONDITIONS]), base
+    plasticity.programs.cache_clear()  # the compiled programs are not needed by later modules
+    jax.clear_caches()
 
 
 def test_quick_study_files_and_schema(quick):
@@ -158,14 +160,14 @@ def test_quick_study_files_and_schema(quick):
     # A rerun after an interruption keeps the rounds done and repeats the rest from the networks kept: the
     # same results as the uninterrupted run.
     conditions = tuple(c for c in plasticity.CONDITIONS if c.name in names)
+    kept = [json.loads((base / "runs" / "plasticity" / f"round_{r:02d}.json").read_text()) for r in range(study.rounds)]
     os.remove(base / "runs" / "plasticity" / f"round_{study.rounds - 1:02d}.json")
     again = plasticity.run(study, suite.budget_of(_args(base)), conditions, progress=False)
-    assert [r["seconds"] for r in again["rounds"][:-1]] == [r["seconds"] for r in on_disk["rounds"][:-1]]
+    assert again["rounds"][:-1] == kept[:-1]
     for n in names:
-        np.testing.assert_allclose(again["rounds"][-1]["conditions"][n]["gap"],
-                                   on_disk["rounds"][-1]["conditions"][n]["gap"], rtol=1e-6)
-        np.testing.assert_allclose(again["rounds"][-1]["conditions"][n]["curve"],
-                                   on_disk["rounds"][-1]["conditions"][n]["curve"], rtol=1e-5, equal_nan=True)
+        for key in ("gap", "feasible", "curve"):
+            np.testing.assert_allclose(again["rounds"][-1]["conditions"][n][key], kept[-1]["conditions"][n][key],
+                                       rtol=1e-6, equal_nan=True)
 
 
 def _args(base):
