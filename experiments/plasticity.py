@@ -488,7 +488,7 @@ def draw(doc: dict, stem: str) -> list[str]:
 
     rounds = doc["rounds"]
     x = np.arange(1, len(rounds) + 1)
-    ticks = [f"{r['round'] + 1}\n{r['label']}" for r in rounds]
+    ticks = [f"{r['round'] + 1} {r['label']}" for r in rounds]
     names = [c["name"] for c in doc["conditions"]]
     an = doc["analysis"]
 
@@ -520,7 +520,7 @@ def draw(doc: dict, stem: str) -> list[str]:
     axes[0].set_ylabel("held-out gap minus the fresh network's (points)")
     axes[1].set_ylabel("held-out greedy gap (%)")
     for ax in axes:
-        ax.set_xticks(x, ticks, fontsize=7)
+        ax.set_xticks(x, ticks, fontsize=7, rotation=90)
         ax.set_xlabel("round (task)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=2)
@@ -542,11 +542,12 @@ def draw(doc: dict, stem: str) -> list[str]:
             colour, ls = STYLE.get(n, ("grey", "-"))
             ax.plot(x, [get(r["conditions"][n]["end"]) for r in rounds], ls, color=colour, marker="o", ms=3, label=n)
         ax.set_title(title, fontsize=10)
-        ax.set_xticks(x, ticks, fontsize=6)
+        ax.set_xticks(x, ticks, fontsize=6, rotation=90)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=6, ncol=2)
     fig.suptitle("end-of-round diagnostics (mean over seeds, last fifth of each round's updates)"
                  + (f"; not drawn: {', '.join(off)}" if off else ""))
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     paths.append(save_figure(fig, f"{stem}_diagnostics.png"))
 
     fig, ax = plt.subplots(figsize=(14, 4.5))
