@@ -159,11 +159,21 @@ def test_resume_equals_uninterrupted(small, tmp_path):
     train_run(cfg, p, data, a, chunk=2, stream=open(os.devnull, "w"))
     train_run(cfg, p, data, b, chunk=2, max_chunks=1, stream=open(os.devnull, "w"))  # interrupted
     assert not os.path.exists(os.path.join(b, "params.msgpack"))
+    # A run recorded before a configuration field existed resumes (the field counts as its default) ...
+    recorded = json.load(open(os.path.join(b, "config.json")))
+    del recorded["train_config"]["layer_norm"]
+    json.dump(recorded, open(os.path.join(b, "config.json"), "w"))
     train_run(cfg, p, data, b, chunk=2, resume=True, stream=open(os.devnull, "w"))
     pa, pb = load_policy(os.path.join(a, "params.msgpack")), load_policy(os.path.join(b, "params.msgpack"))
     chex.assert_trees_all_equal(pa.params, pb.params)
     with open(os.path.join(a, "metrics.csv")) as fa, open(os.path.join(b, "metrics.csv")) as fb:
         assert fa.read() == fb.read()
+    # ... and one recorded with another value of it does not.
+    recorded = json.load(open(os.path.join(b, "config.json")))
+    recorded["train_config"]["layer_norm"] = True
+    json.dump(recorded, open(os.path.join(b, "config.json"), "w"))
+    with pytest.raises(ValueError, match="another train_config"):
+        train_run(cfg, p, data, b, chunk=2, resume=True, stream=open(os.devnull, "w"))
     meta = json.load(open(os.path.join(a, "config.json")))
     assert meta["train_config"]["updates"] == 4 and "jax" in meta["versions"]
     assert open(os.path.join(a, "learning_curve.png"), "rb").read(4) == b"\x89PNG"

@@ -214,6 +214,11 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
             raise FileNotFoundError(f"--resume: no checkpoint in {ckpt}")
         with open(config_path, encoding="utf-8") as fh:
             old = json.load(fh)
+        # A configuration field the recorded run lacks was added to the code after it was made, by code that
+        # behaved as the field's default: it counts as that default.
+        defaults = json.loads(json.dumps(dataclasses.asdict(type(cfg)(algo=cfg.algo))))
+        old["train_config"] = {**{k: defaults[k] for k in defaults if k not in old.get("train_config", {})},
+                               **old.get("train_config", {})}
         for key in ("train_config", "params", "seeds", "seed", "chunk"):
             if old.get(key) != json.loads(json.dumps(meta[key])):
                 raise ValueError(f"--resume: the run in {out} was made with another {key}; start a new run instead")
