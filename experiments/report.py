@@ -37,20 +37,21 @@ def wall_times(results: str) -> list[str]:
             continue
         with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
-        runs = dict(doc.get("runs", {}))
-        for i, row in enumerate(doc.get("settings", [])):
-            runs[f"beta{row.get('setting', i + 1)}"] = row["run"]
-        trained = ", ".join(f"{k} {r['seconds'] / 60:.1f} min" for k, r in runs.items()) or "none"
-        script = f"{doc['script_seconds'] / 60:.1f} min" if "script_seconds" in doc else "not recorded"
-        seeds = doc.get("weights_seeds", doc.get("seeds"))  # the cost-weight runs train fewer seeds
-        budget = (f"{seeds} seeds x {doc.get('env_steps_per_seed', 0):,} steps" if runs else
-                  f"{doc.get('repeats', '')} repeats")
         if "study" in doc:  # the plasticity study: every network in one program per architecture
             st = doc["study"]
             budget = (f"{len(doc['rounds'])} rounds x {st['updates']} updates, {len(doc['conditions'])} conditions x "
                       f"{st['seeds']} seeds")
             trained = "every network in one program per architecture"
             script = f"{doc['study_seconds'] / 60:.1f} min (the rounds)"
+        else:
+            runs = dict(doc.get("runs", {}))
+            for i, row in enumerate(doc.get("settings", [])):
+                runs[f"beta{row.get('setting', i + 1)}"] = row["run"]
+            trained = ", ".join(f"{k} {r['seconds'] / 60:.1f} min" for k, r in runs.items()) or "none"
+            script = f"{doc['script_seconds'] / 60:.1f} min" if "script_seconds" in doc else "not recorded"
+            seeds = doc.get("weights_seeds", doc.get("seeds"))  # the cost-weight runs train fewer seeds
+            budget = (f"{seeds} seeds x {doc.get('env_steps_per_seed', 0):,} steps" if runs else
+                      f"{doc.get('repeats', '')} repeats")
         lines.append(f"| {name} | {budget} | {trained} | {script} |")
     return lines
 

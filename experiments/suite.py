@@ -98,23 +98,26 @@ def make_set(family: str, count: int, seed: int, folder: str, map_path: str | No
     if os.path.exists(out):
         return out
     os.makedirs(folder, exist_ok=True)
+    args = (out, family, count, seed, map_path, paths, units, targets)
     if in_process:
-        from preprocessing.scenarios import generate_set, load_map, write_set
-        from wta_jax.params import Params
-
-        p = Params().to_dict()
-        write_set(out, generate_set(load_map(map_path, p), family, count, seed, p, paths=paths, units=units,
-                                    targets=targets, workers=1, progress=False))
-        return out
-    code = ("import sys, os; sys.path.insert(0, %r)\n"
-            "from preprocessing.scenarios import generate_set, load_map, write_set\n"
-            "from wta_jax.params import Params\n"
-            "p = Params().to_dict()\n"
-            "write_set(%r, generate_set(load_map(%r, p), %r, %d, %d, p, paths=%r, units=%r, targets=%r,\n"
-            "                           workers=os.cpu_count() or 1))\n"
-            % (ROOT, out, map_path, family, count, seed, paths, units, targets))
-    subprocess.run([sys.executable, "-c", code], check=True)
+        _write_set(*args, workers=1)
+    else:
+        code = ("import sys, os; sys.path.insert(0, %r)\n"
+                "from experiments.suite import _write_set\n"
+                "_write_set(*%r, workers=os.cpu_count() or 1)\n" % (ROOT, args))
+        subprocess.run([sys.executable, "-c", code], check=True)
     return out
+
+
+def _write_set(out: str, family: str, count: int, seed: int, map_path: str | None, paths: int | None,
+               units: int | None, targets: int | None, workers: int) -> None:
+    """:func:`make_set`'s work, in whichever process it runs (the default model constants)."""
+    from preprocessing.scenarios import generate_set, load_map, write_set
+    from wta_jax.params import Params
+
+    p = Params().to_dict()
+    write_set(out, generate_set(load_map(map_path, p), family, count, seed, p, paths=paths, units=units,
+                                targets=targets, workers=workers, progress=workers > 1))
 
 
 def training_set(family: str, budget: Budget) -> str:

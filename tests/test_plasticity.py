@@ -19,7 +19,8 @@ sys.path.insert(0, ROOT)
 
 from experiments import plasticity, suite  # noqa: E402
 from wta_jax.agents.npe import npe  # noqa: E402
-from wta_jax.agents.resets import PRODUCERS, dormant_layers, redo, shrink_perturb  # noqa: E402
+from wta_jax.agents.diagnostics import dormant_layers  # noqa: E402
+from wta_jax.agents.resets import PRODUCERS, redo, shrink_perturb  # noqa: E402
 from wta_jax.env import OPTION_FEATURES, AssignmentEnv  # noqa: E402
 from wta_jax.training.config import TrainConfig  # noqa: E402
 

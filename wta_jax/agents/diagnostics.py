@@ -104,14 +104,18 @@ def sown(tree, path):
     return tree[0]  # sow keeps a tuple of the values sown
 
 
+def dormant_layers(intermediates: dict, obs, tau: float = DORMANT_TAU) -> dict[str, chex.Array]:
+    """Per layer of :data:`LAYERS`, ``[H]`` bool: its dormant units (:func:`dormant_units`) over the batch of
+    ``intermediates`` (one forward pass on ``obs``, any batch shape), padding and illegal options left out."""
+    return {name: dormant_units(sown(intermediates, path), None if mask is None else mask(obs), tau)
+            for name, path, mask in LAYERS}
+
+
 def layer_diagnostics(intermediates: dict, obs, recurrent: bool) -> dict:
     """Dormant shares of :data:`LAYERS`, the GRU's saturated share (0 for a feed-forward network) and the
     effective ranks of the context (the features the heads read) and the step summary, from the
     ``intermediates`` of one forward pass on ``obs``."""
-    out = {}
-    for name, path, mask in LAYERS:
-        h = sown(intermediates, path)
-        out[f"dormant_{name}"] = dormant_share(h, None if mask is None else mask(obs))
+    out = {f"dormant_{name}": jnp.mean(units) for name, units in dormant_layers(intermediates, obs).items()}
     ctx = sown(intermediates, ("encoder", "context_act"))
     out["saturated_gru"] = saturated_share(ctx) if recurrent else jnp.zeros(())
     out["srank_context"] = srank(ctx).astype(jnp.float32)

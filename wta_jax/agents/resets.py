@@ -17,11 +17,11 @@ Example:
 """
 from __future__ import annotations
 
-import chex
 import jax
 import jax.numpy as jnp
+from flax import traverse_util
 
-from wta_jax.agents.diagnostics import DORMANT_TAU, LAYERS, dormant_units, sown
+from wta_jax.agents.diagnostics import DORMANT_TAU, dormant_layers
 
 # Per diagnosed layer (wta_jax.agents.diagnostics.LAYERS), the modules whose outputs are its units: every
 # parameter under them whose last axis is the layer's width is indexed by unit (kernels' columns, biases,
@@ -44,21 +44,6 @@ def shrink_perturb(params, fresh, shrink: float = 0.4, perturb: float = 0.1):
     return jax.tree_util.tree_map(lambda p, f: shrink * p + perturb * f, params, fresh)
 
 
-def dormant_layers(intermediates: dict, obs, tau: float = DORMANT_TAU) -> dict[str, chex.Array]:
-    """Per diagnosed layer, ``[H]`` bool: its dormant units (:func:`~wta_jax.agents.diagnostics.dormant_units`)
-    over the batch of ``intermediates`` (one forward pass on ``obs``, any batch shape)."""
-    return {name: dormant_units(sown(intermediates, path), None if mask is None else mask(obs), tau)
-            for name, path, mask in LAYERS}
-
-
-def _subtree(tree, path):
-    for p in path:
-        if not isinstance(tree, dict) or p not in tree:
-            return None
-        tree = tree[p]
-    return tree
-
-
 def redo(params, fresh, intermediates: dict, obs, tau: float = DORMANT_TAU, recurrent: bool = True):
     """``(params, share)``: ``params`` with each dormant unit's incoming parameters taken from ``fresh``, and the
     share of the diagnosed units that were re-drawn. ``recurrent``: the network's context is the GRU state,
@@ -66,19 +51,12 @@ def redo(params, fresh, intermediates: dict, obs, tau: float = DORMANT_TAU, recu
     dormant = dormant_layers(intermediates, obs, tau)
     if recurrent:
         dormant.pop("context")
-    inner = jax.tree_util.tree_map(lambda x: x, dict(params["params"]))  # a copy of the dict structure
+    flat, new = traverse_util.flatten_dict(params["params"]), traverse_util.flatten_dict(fresh["params"])
     for name, units in dormant.items():
-        for path in PRODUCERS[name]:
-            sub, new = _subtree(inner, path), _subtree(fresh["params"], path)
-            if sub is None:
-                continue
-            picked = jax.tree_util.tree_map(
-                lambda p, f: jnp.where(units, f, p) if p.shape[-1] == units.shape[0] else p, sub, new)
-            parent = inner
-            for p in path[:-1]:
-                parent[p] = dict(parent[p])
-                parent = parent[p]
-            parent[path[-1]] = picked
+        for prefix in PRODUCERS[name]:
+            for key, value in flat.items():
+                if key[:len(prefix)] == prefix and value.shape[-1] == units.shape[0]:
+                    flat[key] = jnp.where(units, new[key], value)
     count = sum(u.size for u in dormant.values())
     share = sum(u.sum() for u in dormant.values()) / count
-    return {**params, "params": inner}, share
+    return {**params, "params": traverse_util.unflatten_dict(flat)}, share
