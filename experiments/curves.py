@@ -36,6 +36,7 @@ def artefact_name(figure: str, family: str) -> str:
 
 
 def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str, ...]) -> dict:
+    budget = budget.for_family(family)
     set_path = suite.training_set(family, budget)
     runs = {a: suite.train(a, set_path, suite.run_folder(budget, family, a), budget) for a in algos}
     p, data, exact = suite.load_scored(suite.heldout_set(family, budget))

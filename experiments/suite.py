@@ -5,8 +5,10 @@ bootstrap bands and the result files.
 Every script takes ``--budget quick|full``. ``full`` is what ``experiments/REPORT.md`` shows: 1,000-scenario
 training sets on the bundled map, 5 seeds per algorithm vmapped in one ``wta train`` program, 573,440
 environment steps per seed (40 of GSPPO's default updates, 13 % of its 4.3 M), results in ``experiments/results``
-and runs in ``checkpoints/paper``. ``quick`` runs each script in one to three minutes on tiny sets and writes
-under ``checkpoints/paper_quick`` (never over the committed results); the tests run it.
+and runs in ``checkpoints/paper``; the larger families s2 and s3 (Figs 6, 7, 9, 10) at 3 seeds and half the
+steps (:attr:`Budget.per_family`), so that all three fit this 2-core CPU (s1's seven runs took 1 h 50 min).
+``quick`` runs each script in one to three minutes on tiny sets and writes under ``checkpoints/paper_quick``
+(never over the committed results); the tests run it.
 """
 from __future__ import annotations
 
@@ -45,6 +47,14 @@ class Budget:
     timing_repeats: int = 10  # Tables 4-5: scenarios timed per path count
     timing_paths: tuple[int, ...] = (1, 5, 7, 10, 20, 30)
     timing_samples: int = 64
+    per_family: tuple[tuple[str, int, int], ...] = ()  # (family, env_steps, seeds): a family's own budget
+
+    def for_family(self, family: str) -> "Budget":
+        """This budget with ``family``'s own env steps and seeds where :attr:`per_family` names it."""
+        for name, env_steps, seeds in self.per_family:
+            if name == family:
+                return dataclasses.replace(self, env_steps=env_steps, seeds=seeds)
+        return self
 
     def train_args(self, algo: str) -> list[str]:
         extra = self.off_policy_options if algo in ("rainbow", "sac", "crossq") else ()
@@ -57,7 +67,8 @@ class Budget:
 
 BUDGETS = {
     "full": Budget("full", train_count=1000, heldout_count=100, env_steps=573_440, seeds=5,
-                   runs=os.path.join(ROOT, "checkpoints", "paper"), results=os.path.join(HERE, "results")),
+                   runs=os.path.join(ROOT, "checkpoints", "paper"), results=os.path.join(HERE, "results"),
+                   per_family=(("s2", 286_720, 3), ("s3", 286_720, 3))),
     "quick": Budget("quick", train_count=16, heldout_count=8, env_steps=1_792, seeds=2,
                     runs=os.path.join(ROOT, "checkpoints", "paper_quick"),
                     results=os.path.join(ROOT, "checkpoints", "paper_quick", "results"),

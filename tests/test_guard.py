@@ -89,10 +89,11 @@ def random_states(env: AssignmentEnv, rng, count: int, steps):
 
 
 def check_states(env: AssignmentEnv, states, exact: bool) -> tuple[int, int]:
-    """Every masked action has no covering completion (sound); with ``exact``, the guard keeps exactly the
-    actions brute force (with the guard's bound) finds a completion for. Returns (actions checked, masked)."""
+    """Every action the guard (without the certificate's preference) masks has no covering completion
+    (sound); with ``exact``, the guard keeps exactly the actions brute force (with the guard's bound) finds a
+    completion for. Returns (actions checked, masked)."""
     p, L = env.params, env.L
-    guarded_fn, mask_fn = jax.jit(env.guarded_mask), jax.jit(env.action_mask)
+    guarded_fn, mask_fn = jax.jit(lambda s: env.guarded_mask(s, certify=False)), jax.jit(env.action_mask)
     checked = masked = 0
     for state in states:
         i = int(state.step)
@@ -155,6 +156,40 @@ def test_guard_is_sound_before_the_endgame(monkeypatch):
     assert endgame_units(env.N, env.K) == 5
     checked, masked = check_states(env, random_states(env, np.random.default_rng(1), 6, [3]), exact=False)
     assert masked > 0 and checked > 0
+
+
+def test_certified_actions_end_feasible_before_the_endgame(monkeypatch):
+    # The largest-first certificate is a sufficient condition: every action it certifies has a covering
+    # completion (brute force), it keeps only guarded actions, and it never empties a non-empty guarded mask.
+    monkeypatch.setattr(guard, "DP_BUDGET", 20 * 4 ** 6)  # s2-sized episodes with steps 0-3 before the endgame
+    types = np.array([0, 1, 1, 2, 2, 2, 2, 3, 3, 3])
+    p, data = tight_set(14, 6, types, 6, 2)
+    env = AssignmentEnv(p, data)
+    masks = jax.jit(env.guard_masks)
+    certified_count = narrowed = 0
+    for state in random_states(env, np.random.default_rng(2), 8, [3]):
+        i = int(state.step)
+        mask, guarded, certified = (np.asarray(x) for x in masks(state))
+        assert not np.any(certified & ~guarded)
+        final = np.asarray(jax.jit(env.guarded_mask)(state))
+        np.testing.assert_array_equal(final, certified if certified.any() else (guarded if guarded.any() else mask))
+        scen = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.scen)
+        der = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.der)
+        target, path = np.asarray(state.target).copy(), np.asarray(state.path).copy()
+        for a in np.flatnonzero(certified):
+            target[i], path[i] = (-1, 0) if a == 0 else ((a - 1) // env.L, (a - 1) % env.L)
+            assert covering_completion(p, scen, der, target, path, i, own_web=True), (
+                f"step {i}: action {a} was certified but no covering completion exists")
+        certified_count += int(certified.sum())
+        narrowed += int(certified.any() and (guarded & ~certified).any())
+    assert certified_count > 0 and narrowed > 0  # the certificate certifies, and it does narrow the guard
+
+
+def test_certificate_changes_nothing_on_s1_sized_episodes():
+    p, data = tight_set(11, 4, S1_TYPES, 4, 3)
+    env = AssignmentEnv(p, data)
+    shapes = jax.eval_shape(lambda i: env.guard_masks(env.reset_state(i)), 0)
+    assert shapes[2] is None  # the whole episode is the exact endgame
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,8 @@ MODEL.md counts as failures. Every figure the environment reports (``StepInfo.fi
 
 :meth:`AssignmentEnv.guarded_mask` is the action mask less the actions after which no feasible plan remains
 (the cover guard, :mod:`wta_jax.guard`): a constraint for decoding, which neither the observation nor the
-dynamics use.
+dynamics use. Before the guard's exact endgame (episodes longer than s1's) it also prefers the actions after
+which the largest-first rule still completes a covering (:func:`wta_jax.guard.certified_mask`).
 
 Everything is jit- and vmap-safe: no Python control flow on traced values, no host round trips.
 
@@ -56,7 +57,7 @@ from flax import struct
 
 from wta_jax.model import (FEASIBLE_TOL, Derived, Figures, Groups, Scenario, figures_from_groups, group_stats,
                            target_terms)
-from wta_jax.guard import guard_mask
+from wta_jax.guard import certified_mask, guard_mask, has_open_steps
 from wta_jax.params import BZ, HQ, ZH, Params
 
 UNIT_FEATURES = 12
@@ -183,20 +184,41 @@ class AssignmentEnv:
     def action_mask(self, state: State) -> chex.Array:
         return self._mask_and_groups(state)[0]
 
-    def guarded_mask(self, state: State) -> chex.Array:
+    def guarded_mask(self, state: State, certify: bool = True) -> chex.Array:
         """``[1 + K L]``: :meth:`action_mask` less the actions after which the plan can no longer be feasible
         (the cover guard, :mod:`wta_jax.guard`); the plain mask where the guard leaves no action (the plan
-        already cannot be feasible). A decoding constraint: the observation and the dynamics do not use it."""
+        already cannot be feasible). A decoding constraint: the observation and the dynamics do not use it.
+
+        ``certify`` (default; it changes nothing where the whole episode is the guard's exact endgame, as in
+        s1 and s3): of those actions, the ones after which the largest-first rule still completes a covering
+        (:func:`wta_jax.guard.certified_mask`), where there are any. Before the endgame the guard alone is
+        sound but incomplete (a third of s5's guarded greedy plans ended infeasible); the preference is not
+        sound, so it never empties the mask."""
+        mask, guarded, certified = self.guard_masks(state, certify)
+        if certified is not None:
+            guarded = jnp.where(jnp.any(certified), certified, guarded)
+        return jnp.where(jnp.any(guarded) & (state.step < self.N), guarded, mask)
+
+    def guard_masks(self, state: State, certify: bool = True
+                    ) -> tuple[chex.Array, chex.Array, chex.Array | None]:
+        """``(action mask, guarded, certified)``, each ``[1 + K L]``: the plain mask, the sound guard's actions
+        (:func:`wta_jax.guard.guard_mask`) and, with ``certify`` where the episode has steps before the exact
+        endgame, those of them the largest-first rule certifies (:func:`wta_jax.guard.certified_mask`; else
+        None). :meth:`guarded_mask` combines them."""
         scen, der, p = state.scen, state.der, self.params
         mask, g, opt = self._mask_and_groups(state)
         i = jnp.minimum(state.step, self.N - 1)
         old, new = self._terms(state, g, i)
         zs = scen.target_fp
         after = (jnp.arange(self.N) > state.step) & scen.unit_mask
-        res_ok, opt_ok = guard_mask(p, scen, der, g, i, after, self.data.later[state.index],
-                                    self._short(old.F, zs) > 0, self._short(new.F, zs[:, None]) > 0)
+        args = (p, scen, der, g, i, after, self.data.later[state.index], self._short(old.F, zs) > 0,
+                self._short(new.F, zs[:, None]) > 0)
+        res_ok, opt_ok = guard_mask(*args)
         guarded = jnp.concatenate([res_ok[None], (opt & opt_ok).reshape(-1)])
-        return jnp.where(jnp.any(guarded) & (state.step < self.N), guarded, mask)
+        if not (certify and has_open_steps(self.N, self.K)):
+            return mask, guarded, None
+        res_c, opt_c = certified_mask(*args)
+        return mask, guarded, guarded & jnp.concatenate([res_c[None], opt_c.reshape(-1)])
 
     def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array]:
         """``(action_mask [1 + K L], groups, options' mask [K, L])``."""

@@ -35,6 +35,12 @@ Subsets: all of them for ``K <= ALL_SUBSETS_UP_TO`` targets, else the single tar
 Both tests run for each outcome a step can have -- reserve, and for each target "the unit joins it and it is
 then covered" or "... still short" (the path's ``web`` decides with a zh) -- and :func:`guard_mask` maps them
 onto the actions.
+
+**Before: a preference, not a test.** The conditions are necessary, not sufficient: on s5 a third of the
+guarded greedy plans still ended infeasible. :func:`certified_mask` marks the actions after which the
+*largest-first rule* (MODEL.md section 6's check) still completes a covering -- a sufficient condition -- and
+the environment keeps only those where there are any (it can drop an action that could still end feasible,
+so it never empties the mask; s5's guarded greedy plans then ended 64 of 64 feasible).
 """
 from __future__ import annotations
 
@@ -42,6 +48,7 @@ import functools
 import itertools
 
 import chex
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -177,6 +184,65 @@ def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z
     return jnp.any(reach > 0, -1)
 
 
+def constructive_completion(p: Params, zs, raw, hq, short, join, Z, unit_type) -> chex.Array:
+    """Whether the *largest-first rule* covers every short target: ``[O]`` bool per outcome. A sufficient
+    condition (the rule's assignment is a covering completion), unlike :func:`conditions_hold`'s necessary ones.
+
+    The rule (MODEL.md section 6's check that every scenario has a feasible plan): the units still to come,
+    largest raw firepower first, each to the short target it can join (allowed path, ``raw + Z <= z_max Zs``)
+    with the largest remaining need; the rest stay in reserve. A target's need is counted in raw firepower
+    with the hq it has (``z_min Zs / (1 + hq_gain hq) - raw``): the zh gain is left out (it is never negative),
+    so a target the rule calls covered is covered.
+
+    Args (``O`` outcomes, ``K`` targets, ``N`` units): ``zs [K]``; ``raw, hq [O, K]`` and ``short [O, K]`` (real
+    targets short of coverage) after the outcome; ``join [N, K]`` the units still to come that have an allowed
+    path to the target; ``Z, unit_type [N]``.
+    """
+    is_hq = (unit_type == HQ).astype(jnp.float32)
+
+    def lacking(raw, hq):  # [O, K]: the raw firepower each target still needs (<= 0: covered)
+        return p.z_min * zs / (1.0 + p.hq_gain * hq) - raw
+
+    def covered(raw, hq):
+        return (p.z_min * zs - raw * (1.0 + p.hq_gain * hq)) / zs <= 1e-5
+
+    def step(carry, u):
+        raw, hq, open_ = carry  # open_ [O, K]: short targets the rule still sends units to
+        can = open_ & join[u][None] & (raw + Z[u] <= p.z_max * zs + 1e-6)
+        pick = jnp.argmax(jnp.where(can, lacking(raw, hq), -jnp.inf), -1)  # [O]
+        sent = (jnp.arange(zs.shape[-1]) == pick[:, None]) & jnp.any(can, -1, keepdims=True)
+        raw, hq = raw + sent * Z[u], hq + sent * is_hq[u]
+        return (raw, hq, open_ & ~covered(raw, hq)), None
+
+    order = jnp.argsort(-jnp.where(jnp.any(join, -1), Z, -1.0))  # largest first; units that join nothing last
+    (raw, hq, open_), _ = jax.lax.scan(step, (raw, hq, short & ~covered(raw, hq)), order)
+    return ~jnp.any(open_, -1)
+
+
+def _outcomes(g: Groups, Zi, ut, short_now, tm):
+    """Each target's group after the step's ``1 + 2K`` outcomes -- reserve; joins ``j`` and ``j`` is covered;
+    joins ``j`` and ``j`` is still short: ``raw, hq, zh, webmax, short``, each ``[1 + 2K, K]``."""
+    K = g.raw.shape[-1]
+    eye = jnp.eye(K, dtype=bool)
+
+    def one(x, add):  # [1 + 2K, K]
+        return jnp.concatenate([x[None], jnp.where(eye, x + add, x), jnp.where(eye, x + add, x)])
+
+    raw = one(g.raw, Zi)
+    hq = one(g.hqnum, (ut == HQ).astype(jnp.float32))
+    zh = one(g.zhnum, (ut == ZH).astype(jnp.float32))
+    webmax = jnp.broadcast_to(g.webmax, raw.shape)  # the group's max web can only grow: a bound on the gain
+    short = jnp.concatenate([short_now[None], short_now & ~eye, short_now | eye]) & tm
+    return raw, hq, zh, webmax, short
+
+
+def _to_actions(ok: chex.Array, short_new: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """Outcomes ``ok [1 + 2K]`` onto the actions: ``(reserve [], options [K, L])`` (``short_new [K, L]``: whether
+    target ``j`` is still short once the unit joins it by path ``k``)."""
+    K = short_new.shape[0]
+    return ok[0], jnp.where(short_new, ok[1 + K:, None], ok[1:1 + K, None])
+
+
 def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array, after: chex.Array,
                later: chex.Array, short_now: chex.Array, short_new: chex.Array) -> tuple[chex.Array, chex.Array]:
     """The guard for unit ``i``'s actions: ``(reserve_ok [], options_ok [K, L])``.
@@ -190,18 +256,9 @@ def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array
     can_join, least_web = later[..., 0] > 0, later[..., LATER_WEB]
     N, K = can_join.shape
     ut = scen.unit_type[i]
-    eye = jnp.eye(K, dtype=bool)
     tm = scen.target_mask
     join = can_join & after[:, None]
-    # Outcomes [1 + 2K]: reserve; joins j and j is covered; joins j and j is still short.
-    def one(x, add):  # [1 + 2K, K]
-        return jnp.concatenate([x[None], jnp.where(eye, x + add, x), jnp.where(eye, x + add, x)])
-
-    raw = one(g.raw, der.Z[i])
-    hq = one(g.hqnum, (ut == HQ).astype(jnp.float32))
-    zh = one(g.zhnum, (ut == ZH).astype(jnp.float32))
-    webmax = jnp.broadcast_to(g.webmax, raw.shape)  # the group's max web can only grow: a bound on the gain
-    short = jnp.concatenate([short_now[None], short_now & ~eye, short_now | eye]) & tm
+    raw, hq, zh, webmax, short = _outcomes(g, der.Z[i], ut, short_now, tm)
     r = endgame_units(N, K)
     ok = jnp.ones((1 + 2 * K,), bool)
     if r < N - 1:  # some steps come before the endgame
@@ -213,4 +270,30 @@ def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array
                                   least_web[w], der.Z[w], scen.unit_type[w])  # [1 + K]
         exact = jnp.concatenate([exact, exact[1:]])  # the same whether j is then covered or not
         ok = ok & (exact | (i + 1 < N - r))  # exact only when every unit still to come is in the window
-    return ok[0], jnp.where(short_new, ok[1 + K:, None], ok[1:1 + K, None])
+    return _to_actions(ok, short_new)
+
+
+def has_open_steps(n: int, k: int) -> bool:
+    """Whether an episode of ``n`` units and ``k`` targets has steps before the exact endgame (where
+    :func:`certified_mask` has something to add)."""
+    return endgame_units(n, k) < n - 1
+
+
+def certified_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array, after: chex.Array,
+                   later: chex.Array, short_now: chex.Array, short_new: chex.Array
+                   ) -> tuple[chex.Array, chex.Array]:
+    """Unit ``i``'s actions after which the largest-first rule still completes a covering
+    (:func:`constructive_completion`): ``(reserve [], options [K, L])``; every action in the exact endgame (the
+    guard is exact there). Arguments as :func:`guard_mask`'s.
+
+    Before the endgame :func:`guard_mask` is sound but not complete: on s5 its greedy plans ended infeasible a
+    third of the time. Preferring the certified actions (:meth:`wta_jax.env.AssignmentEnv.guarded_mask`) keeps a
+    plan on a path to a covering one. It is not sound -- it can drop an action that could still end feasible --
+    so it is only a preference, never the whole mask.
+    """
+    N, K = later.shape[:2]
+    join = (later[..., 0] > 0) & after[:, None]
+    raw, hq, _, _, short = _outcomes(g, der.Z[i], scen.unit_type[i], short_now, scen.target_mask)
+    ok = constructive_completion(p, scen.target_fp, raw, hq, short, join, der.Z, scen.unit_type)
+    ok = ok | (i + 1 >= N - endgame_units(N, K))  # the endgame is exact: nothing to prefer there
+    return _to_actions(ok, short_new)

@@ -273,10 +273,13 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
                     path: np.ndarray, feasible: np.ndarray) -> None:
     """Replace, in place, the infeasible greedy plans by guarded greedy plans.
 
-    The same as guarding every episode: the guard is sound, so along a plan that ends feasible it never
-    dropped the action the policy took, and argmax over fewer actions that still hold the argmax is the same
-    action (the guard does not touch the policy's inputs). Only the few infeasible plans are re-run, in
-    batches padded to a power of two (few compiled sizes).
+    Where the whole episode is the guard's exact endgame (s1, s3) this is the same as guarding every episode:
+    the guard is sound, so along a plan that ends feasible it never dropped the action the policy took, and
+    argmax over fewer actions that still hold the argmax is the same action (the guard does not touch the
+    policy's inputs). Before the endgame of longer episodes the guard also prefers certified actions (not
+    sound, :meth:`~wta_jax.env.AssignmentEnv.guarded_mask`): a plan the policy made feasible on its own is
+    kept as it is. Only the few infeasible plans are re-run, in batches padded to a power of two (few
+    compiled sizes).
     """
     bad = np.flatnonzero(~feasible)
     if bad.size == 0:
@@ -325,7 +328,8 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
 
     ``guard`` (default): greedy plans never take an action after which no feasible plan remains
-    (:mod:`wta_jax.guard`; exact for s1, so every s1 greedy plan is feasible). Sampled rollouts are not
+    (:mod:`wta_jax.guard`; exact for s1, so every s1 greedy plan is feasible), and in longer episodes prefer
+    those after which a covering completion is certain. Sampled rollouts are not
     guarded (their best already includes the guarded greedy plan).
 
     ``starts > 1`` (multi-start): also greedy plans in ``starts - 1`` other unit orders per scenario
