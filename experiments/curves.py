@@ -29,6 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import suite  # noqa: E402
 
 TAIL = 0.1  # the share of the last updates whose normalised reward is the run's final figure
+HELDOUT = {"heldout": False, "heldout_zug": True}  # result key: Zug (a map never trained on) or the bundled map
 
 
 def artefact_name(figure: str, family: str) -> str:
@@ -39,9 +40,10 @@ def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str,
     budget = budget.for_family(family)
     set_path = suite.training_set(family, budget)
     runs = {a: suite.train(a, set_path, suite.run_folder(budget, family, a), budget) for a in algos}
-    p, data, exact = suite.load_scored(suite.heldout_set(family, budget))
+    scored = {key: suite.load_scored(suite.heldout_set(family, budget, zug=zug)) for key, zug in HELDOUT.items()}
     doc = {"figure": suite.FIGURE_OF[figure, family], "kind": figure, "family": family, **budget.record(),
-           "train_set": os.path.relpath(set_path, suite.ROOT), "runs": {}, "curves": {}, "final": {}, "heldout": {}}
+           "train_set": os.path.relpath(set_path, suite.ROOT), "runs": {}, "curves": {}, "final": {},
+           **{key: {} for key in HELDOUT}}
     for algo, out in runs.items():
         rows = suite.read_metrics(out)
         c = suite.curve(rows, "normalised_reward", budget.seeds)
@@ -49,14 +51,14 @@ def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str,
         tail = max(1, int(round(TAIL * per_seed.shape[1])))
         final = np.nanmean(per_seed[:, -tail:], axis=1)
         feas = suite.curve(rows, "feasible_share", budget.seeds)
-        held = [suite.greedy_scores(os.path.join(out, f"params_seed{s}.msgpack"), p, data, exact)
-                for s in range(budget.seeds)]
         doc["runs"][algo] = suite.run_record(out)
         doc["curves"][algo] = {"env_steps": c["env_steps"], "mean": c["mean"], "lo": c["lo"], "hi": c["hi"],
                                "feasible_share": feas["mean"]}
         doc["final"][algo] = {"normalised_reward": final.tolist(), "updates_averaged": tail,
                               "feasible_share": np.nanmean(np.asarray(feas["per_seed"])[:, -tail:], 1).tolist()}
-        doc["heldout"][algo] = held
+        for key, (p, data, exact) in scored.items():
+            doc[key][algo] = [suite.greedy_scores(os.path.join(out, f"params_seed{s}.msgpack"), p, data, exact)
+                              for s in range(budget.seeds)]
     return doc
 
 
@@ -66,18 +68,25 @@ def markdown(doc: dict, name: str, cmd: str) -> str:
              f"{doc['seeds']} seeds per algorithm, {doc['env_steps_per_seed']:,} environment steps per seed "
              f"(budget {doc['budget']}), training set `{doc['train_set']}` ({doc['train_scenarios']} scenarios); "
              f"`{cmd}`. Final: the mean of the last {100 * TAIL:.0f} % of the updates; held out: greedy plans of "
-             f"{doc['heldout_scenarios']} {fam} scenarios (bundled map, seed 999) with the cover guard "
-             f"(feasible share without it in brackets). Mean +- std over seeds.", "",
+             f"{doc['heldout_scenarios']} {fam} scenarios with the cover guard, gap to the exact optimum, on the "
+             f"bundled map (seed 999: scenarios never trained on) and on Zug (a map never trained on); the "
+             f"feasible share with the guard, and without it in brackets. Mean +- std over seeds.", "",
              f"![{name}]({name}.png)", "",
-             "| algorithm | final normalised reward | final feasible share | held-out gap % | held-out feasible "
-             "(unguarded) | wall time (all seeds) |", "| --- | --- | --- | --- | --- | --- |"]
+             "| algorithm | final normalised reward | final feasible share | held-out gap % | feasible (unguarded) "
+             "| Zug gap % | Zug feasible (unguarded) | wall time (all seeds) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+
+    def held_out(seeds):  # gap, then feasible shares, of each seed's greedy plans
+        if not seeds:
+            return "n/a | n/a"
+        fg = np.mean([h["guarded"]["feasible"] for h in seeds])
+        fu = np.mean([h["unguarded"]["feasible"] for h in seeds])
+        return f"{suite.pm([h['guarded']['mean_gap'] for h in seeds], 100)} | {fg:.1%} ({fu:.1%})"
+
     for algo, fin in doc["final"].items():
-        held = doc["heldout"][algo]
-        g = [h["guarded"]["mean_gap"] for h in held]
-        fg = np.mean([h["guarded"]["feasible"] for h in held])
-        fu = np.mean([h["unguarded"]["feasible"] for h in held])
         lines.append(f"| {algo} | {suite.pm(fin['normalised_reward'], digits=4)} | "
-                     f"{suite.pm(fin['feasible_share'], 100, 1)} % | {suite.pm(g, 100)} | {fg:.1%} ({fu:.1%}) | "
+                     f"{suite.pm(fin['feasible_share'], 100, 1)} % | {held_out(doc['heldout'][algo])} | "
+                     f"{held_out(doc.get('heldout_zug', {}).get(algo))} | "
                      f"{doc['runs'][algo]['seconds'] / 60:.1f} min |")
     return "\n".join(lines)
 
@@ -100,8 +109,11 @@ def draw(doc: dict, out: str) -> None:
     axes[0].set_ylabel("normalised reward -(J / J* - 1)")
     axes[0].set_title(f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
                       f"bootstrap band)", fontsize=9)
-    axes[1].set_ylim(-0.5, 0.02)  # the last stretch, on a linear scale
-    axes[1].set_title("the same, linear, near the optimum", fontsize=9)
+    # The last stretch on a linear scale: down to -0.5, or to the best algorithm's final level if lower.
+    best_final = max(float(np.nanmean(c["mean"][-max(1, int(round(TAIL * len(c["mean"])))):]))
+                     for c in doc["curves"].values())
+    axes[1].set_ylim(min(-0.5, 1.5 * best_final), 0.02)
+    axes[1].set_title("the same, linear, the last stretch", fontsize=9)
     axes[1].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     save_figure(fig, out, dpi=120)

@@ -53,8 +53,8 @@ def test_curves_quick_files_and_schema(comparison):
         assert np.all(np.asarray(c["lo"]) <= np.asarray(c["hi"]) + 1e-9)
         assert np.all(np.diff(c["env_steps"]) > 0)
         assert len(on_disk["final"][algo]["normalised_reward"]) == 2
-        assert len(on_disk["heldout"][algo]) == 2
-        for seed in on_disk["heldout"][algo]:
+        assert len(on_disk["heldout"][algo]) == len(on_disk["heldout_zug"][algo]) == 2
+        for seed in on_disk["heldout"][algo] + on_disk["heldout_zug"][algo]:
             assert 0.0 <= seed["guarded"]["feasible"] <= 1.0
     # Every run of a set with known optima logs the column, per seed, finite, at most 0.
     with open(os.path.join(ROOT, on_disk["runs"]["gsppo"]["folder"], "metrics.csv")) as fh:
@@ -68,6 +68,14 @@ def test_figure_numbers_follow_the_paper():
     assert [curves.artefact_name(f, fam) for f in ("comparison", "ablation") for fam in ("s1", "s2", "s3")] == [
         "fig5_comparison_s1", "fig6_comparison_s2", "fig7_comparison_s3", "fig8_ablation_s1", "fig9_ablation_s2",
         "fig10_ablation_s3"]
+
+
+def test_a_family_can_have_its_own_budget():
+    full = suite.BUDGETS["full"]
+    s2 = full.for_family("s2")
+    assert (s2.env_steps, s2.seeds) == (286_720, 3) and s2.record()["seeds"] == 3
+    assert suite.run_folder(s2, "s2", "gsppo").endswith("s2_gsppo_286720")
+    assert full.for_family("s1") == full and suite.BUDGETS["quick"].for_family("s2") == suite.BUDGETS["quick"]
 
 
 def test_table3_quick_reuses_the_curves_runs(comparison, folders):
