@@ -39,10 +39,10 @@ def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(
 
 
 def covering_completion(p: Params, scen, der, target: np.ndarray, path: np.ndarray, i: int,
-                        own_web: bool) -> bool:
+                        own_web: bool = True) -> bool:
     """Brute force: can units ``i+1..`` (each reserve or a target, by its least-web allowed path) cover every
-    target, given ``target, path`` for units ``0..i``? ``own_web=False`` leaves unit ``i``'s web out (the
-    guard's one bound)."""
+    target, given ``target, path`` for units ``0..i``? ``own_web=False`` leaves unit ``i``'s link out of its
+    group's zh gain (the bound an earlier guard made)."""
     n, k = target.shape[0], scen.target_fp.shape[0]
     allowed = np.asarray(der.allowed)
     Z, ut = np.asarray(der.Z), np.asarray(scen.unit_type)
@@ -90,8 +90,8 @@ def random_states(env: AssignmentEnv, rng, count: int, steps):
 
 def check_states(env: AssignmentEnv, states, exact: bool) -> tuple[int, int]:
     """Every action the guard (without the certificate's preference) masks has no covering completion
-    (sound); with ``exact``, the guard keeps exactly the actions brute force (with the guard's bound) finds a
-    completion for. Returns (actions checked, masked)."""
+    (sound); with ``exact``, the guard keeps exactly the actions brute force finds a completion for. Returns
+    (actions checked, masked)."""
     p, L = env.params, env.L
     guarded_fn, mask_fn = jax.jit(lambda s: env.guarded_mask(s, certify=False)), jax.jit(env.action_mask)
     checked = masked = 0
@@ -104,16 +104,14 @@ def check_states(env: AssignmentEnv, states, exact: bool) -> tuple[int, int]:
         der = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.der)
         target, path = np.asarray(state.target).copy(), np.asarray(state.path).copy()
         legal = np.flatnonzero(mask)
-        truth, bound = {}, {}
+        truth = {}
         for a in legal:
             target[i], path[i] = (-1, 0) if a == 0 else ((a - 1) // L, (a - 1) % L)
-            truth[a] = covering_completion(p, scen, der, target, path, i, own_web=True)
-            if exact:
-                bound[a] = covering_completion(p, scen, der, target, path, i, own_web=False)
+            truth[a] = covering_completion(p, scen, der, target, path, i)
         for a in legal:
             assert guarded[a] or not truth[a], f"the guard masked action {a} at step {i} that can end feasible"
             if exact:
-                expect = bound[a] if any(bound.values()) else True  # no action passes: the plain mask
+                expect = truth[a] if any(truth.values()) else True  # no action passes: the plain mask
                 assert guarded[a] == expect, f"step {i}, action {a}: guard {guarded[a]}, brute force {expect}"
         checked += len(legal)
         masked += int(np.sum(mask & ~guarded))
@@ -144,6 +142,27 @@ def test_guard_is_exact_on_s1_sized_episodes():
     env = AssignmentEnv(p, data)
     checked, masked = check_states(env, random_states(env, np.random.default_rng(0), 24, range(7)), exact=True)
     assert masked > 0.05 * checked  # the guard does bind on these scenarios (the test is not vacuous)
+
+
+def test_guard_counts_the_current_units_own_link():
+    # A state (found by searching random states) where one action can end feasible only if the unit's own
+    # link is left out of its group's zh gain: the guard must mask it (an earlier guard did not).
+    p, data = tight_set(15, 24, S1_TYPES, 4, 3)
+    env = AssignmentEnv(p, data)
+    state = random_states(env, np.random.default_rng(15), 32, [4, 5])[31]
+    i = int(state.step)
+    scen = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.scen)
+    der = jax.tree_util.tree_map(lambda x: x[int(state.index)], env.data.der)
+    guarded = np.asarray(jax.jit(env.guarded_mask)(state))
+    decided = []
+    for a in np.flatnonzero(np.asarray(env.action_mask(state))):
+        target, path = np.asarray(state.target).copy(), np.asarray(state.path).copy()
+        target[i], path[i] = (a - 1) // env.L, (a - 1) % env.L
+        if a and covering_completion(p, scen, der, target, path, i, own_web=False):
+            decided.append((a, covering_completion(p, scen, der, target, path, i)))
+    assert any(not truth for _, truth in decided)  # the own link decides here
+    for a, truth in decided:
+        assert guarded[a] == truth, f"action {a}: guard {guarded[a]}, brute force {truth}"
 
 
 def test_guard_is_sound_before_the_endgame(monkeypatch):
@@ -178,7 +197,7 @@ def test_certified_actions_end_feasible_before_the_endgame(monkeypatch):
         target, path = np.asarray(state.target).copy(), np.asarray(state.path).copy()
         for a in np.flatnonzero(certified):
             target[i], path[i] = (-1, 0) if a == 0 else ((a - 1) // env.L, (a - 1) % env.L)
-            assert covering_completion(p, scen, der, target, path, i, own_web=True), (
+            assert covering_completion(p, scen, der, target, path, i), (
                 f"step {i}: action {a} was certified but no covering completion exists")
         certified_count += int(certified.sum())
         narrowed += int(certified.any() and (guarded & ~certified).any())
@@ -212,7 +231,7 @@ def test_guarded_greedy_plans_are_feasible_where_a_plan_is(s1_random_policy):
     none = jnp.full((7,), -1), jnp.zeros((7,), jnp.int32)
     possible = np.array([covering_completion(p, jax.tree_util.tree_map(lambda x: x[s], data.scen),
                                              jax.tree_util.tree_map(lambda x: x[s], data.der),
-                                             np.asarray(none[0]), np.asarray(none[1]), -1, True)
+                                             np.asarray(none[0]), np.asarray(none[1]), -1)
                          for s in range(data.num_scenarios)])
     assert possible.sum() > 0.8 * len(possible)
     assert np.all(np.asarray(f_guard.feasible)[possible])  # exact for s1: every plan that can be feasible is

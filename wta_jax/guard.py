@@ -16,8 +16,10 @@ subset ``S_t`` of those units that covers it, so a dynamic programme over the ta
 units used so far (``2^R`` states, each step a subset convolution), finds one when one exists. ``R`` is the
 largest with ``K (K + 1) 4^R <= DP_BUDGET`` (the work per step grows about so), at most ``N - 1``: 6 units
 for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5.
-Exact but for one bound: the current unit's own ``web`` is not counted in its new group's zh gain (the later
-units' links are counted, each by its best allowed path).
+The later units' links enter each group's zh gain by their best allowed path; the current unit's own link
+by the path of the action: for each target the programme finds the longest link it can bring and still end
+covered (:func:`completion_exists`), so the endgame is exact per action. (An earlier version left the own
+link out, and one s3 greedy plan of 256 ended 1.4 % short of covering a target through it.)
 
 **Before: conditions that every covering completion meets**, for the targets ``S`` still short after the
 action and every subset ``A`` of them:
@@ -152,14 +154,21 @@ def conditions_hold(p: Params, zs, raw, hq, zh, webmax, short, join, Z, unit_typ
     return room_ok & jnp.all(~active | (count_ok & force_ok), -1)
 
 
-def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z, unit_type) -> chex.Array:
-    """Whether the units ``join`` can cover every real target: ``[1 + K]`` bool, for the outcomes reserve
-    and "the current unit joins target ``j``" (see the module docstring).
+def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z, unit_type
+                      ) -> tuple[chex.Array, chex.Array]:
+    """Whether the units ``join`` can cover every real target: ``(reserve_ok [], web_limit [K])`` -- the
+    current unit in reserve, and, for joining target ``j``, the largest ``web`` of its own path with which a
+    covering completion still exists (``-inf``: none; ``+inf``: any path).
 
     ``raw, hq, zh, webmax [K]``: the groups before the step; ``unit = (Z_i, is_hq, is_zh)`` the current unit;
     ``join [R, K]``: the window's units that can still be sent (allowed path, assigned after the current
     unit), ``web [R, K]`` the least ``web`` of their allowed paths; ``Z, unit_type [R]``; ``tm [K]`` real
     targets.
+
+    The current unit's own link enters only ``j``'s zh gain, ``F = raw (1 + hq_gain hq + zh_gain (1 - W) zh)``
+    with ``W`` the group's longest link: for each set ``S`` of later units joining ``j`` with it, coverage holds
+    exactly when ``W <= T_S`` (a threshold solved from the coverage condition), so a path of ``web w`` can end
+    feasible when ``w <= max T_S`` over the sets ``S`` that leave enough units to cover every other target.
     """
     r, k = join.shape
     members = jnp.asarray(unit_sets(r))
@@ -167,21 +176,30 @@ def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z
                                               (unit_type == ZH).astype(jnp.float32)], -1)).T  # each [2^R]
     fits = members @ (1.0 - join.astype(jnp.float32)) == 0  # [2^R, K] every unit of the set can join t
     web_set = jnp.maximum(webmax, jnp.max(members[:, :, None] * web, 1))  # [2^R, K] each unit by its best link
+    empty = jnp.arange(2 ** r)[:, None] == 0
 
-    def covers(r0, h0, z0):  # [2^R, K]: the set, added to t's group (r0, h0, z0), covers t within z_max
-        rf = r0 + raw_s[:, None]
-        gain = 1.0 + p.hq_gain * (h0 + hq_s[:, None]) + p.zh_gain * (1.0 - web_set) * (z0 + zh_s[:, None])
-        ok = ((p.z_min * zs - rf * gain) / zs <= 1e-5) & (rf <= p.z_max * zs + 1e-6)
-        return fits & jnp.where(tm, ok, jnp.arange(2 ** r)[:, None] == 0)  # a padded target takes no units
+    # Without the current unit: does the set, added to t's group, cover t within z_max?
+    rf = raw + raw_s[:, None]
+    gain = 1.0 + p.hq_gain * (hq + hq_s[:, None]) + p.zh_gain * (1.0 - web_set) * (zh + zh_s[:, None])
+    ok = ((p.z_min * zs - rf * gain) / zs <= 1e-5) & (rf <= p.z_max * zs + 1e-6)
+    without = (fits & jnp.where(tm, ok, empty)).astype(jnp.float32)  # [2^R, K]; a padded target takes no units
 
-    without = covers(raw, hq, zh)
-    joined = covers(raw + unit[0], hq + unit[1], zh + unit[2])
-    reach = jnp.zeros((1 + k, 2 ** r)).at[:, 0].set(1.0)  # [outcome, units used so far]
-    for t in range(k):  # K is static and small; reach [outcome, units used so far]
-        moved = disjoint_unions(reach, without[:, t].astype(jnp.float32))  # t's group without the current unit
-        moved = moved.at[1 + t].set(disjoint_unions(reach[1 + t], joined[:, t].astype(jnp.float32)))  # with it
-        reach = (moved > 0.5).astype(jnp.float32)
-    return jnp.any(reach > 0, -1)
+    # With it: the threshold T_S on the group's longest link (+inf where no zh gain is involved).
+    rf = raw + unit[0] + raw_s[:, None]
+    h, z = hq + unit[1] + hq_s[:, None], zh + unit[2] + zh_s[:, None]
+    need = (p.z_min * zs - 1e-5 * zs) / rf - 1.0 - p.hq_gain * h  # what the zh term must add to the gain
+    limit = jnp.where(z > 0, 1.0 - need / (p.zh_gain * jnp.maximum(z, 1.0)), jnp.where(need <= 0, jnp.inf, -jnp.inf))
+    usable = fits & tm & (rf <= p.z_max * zs + 1e-6) & (web_set <= limit)
+    limit = jnp.where(usable, limit, -jnp.inf)  # [2^R, K]
+
+    # reach[0]: the sets of units that cover every target; reach[1 + j]: every target but j.
+    reach = jnp.zeros((1 + k, 2 ** r)).at[:, 0].set(1.0)
+    for t in range(k):  # K is static and small
+        moved = disjoint_unions(reach, without[:, t])
+        reach = (moved.at[1 + t].set(reach[1 + t]) > 0.5).astype(jnp.float32)
+    zeta = jnp.asarray(_transforms(r)[0])
+    rest = (reach[1:] @ zeta)[:, ::-1] > 0.5  # [K, 2^R]: some subset of the units outside S covers the others
+    return jnp.any(reach[0] > 0), jnp.max(jnp.where(rest.T, limit, -jnp.inf), 0)
 
 
 def constructive_completion(p: Params, zs, raw, hq, short, join, Z, unit_type) -> chex.Array:
@@ -263,14 +281,16 @@ def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array
     ok = jnp.ones((1 + 2 * K,), bool)
     if r < N - 1:  # some steps come before the endgame
         ok = conditions_hold(p, scen.target_fp, raw, hq, zh, webmax, short, join, der.Z, scen.unit_type)
+    reserve_ok, options_ok = _to_actions(ok, short_new)
     if r > 0:
         w = slice(N - r, N)  # the window: the episode's last r units
         unit = (der.Z[i], (ut == HQ).astype(jnp.float32), (ut == ZH).astype(jnp.float32))
-        exact = completion_exists(p, scen.target_fp, tm, g.raw, g.hqnum, g.zhnum, g.webmax, unit, join[w],
-                                  least_web[w], der.Z[w], scen.unit_type[w])  # [1 + K]
-        exact = jnp.concatenate([exact, exact[1:]])  # the same whether j is then covered or not
-        ok = ok & (exact | (i + 1 < N - r))  # exact only when every unit still to come is in the window
-    return _to_actions(ok, short_new)
+        res_exact, web_limit = completion_exists(p, scen.target_fp, tm, g.raw, g.hqnum, g.zhnum, g.webmax, unit,
+                                                 join[w], least_web[w], der.Z[w], scen.unit_type[w])
+        before = i + 1 < N - r  # exact only when every unit still to come is in the window
+        reserve_ok = reserve_ok & (res_exact | before)
+        options_ok = options_ok & ((der.web[i] <= web_limit[:, None]) | before)
+    return reserve_ok, options_ok
 
 
 def has_open_steps(n: int, k: int) -> bool:
