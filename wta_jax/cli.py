@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import os
 import sys
@@ -101,7 +102,7 @@ COMMANDS: dict[str, tuple[type, Callable[..., int], str, bool]] = {
 
 def _register_later_commands() -> None:
     """Commands whose modules need JAX are registered here, so ``wta prep`` never imports JAX."""
-    from wta_jax import commands  # noqa: F401  (adds eval, solve, train, plan, bench to COMMANDS)
+    importlib.import_module("wta_jax.commands")  # adds eval, solve, train, plan, bench to COMMANDS
 
 
 def build_parser() -> argparse.ArgumentParser:
