@@ -351,7 +351,7 @@ def run(study: Study, budget: suite.Budget, conditions=CONDITIONS, progress: boo
                 runner, share = prog.start(keys, data, beta), jnp.zeros(len(keys))
             else:
                 if ln not in params:  # resumed: the networks of the last round done
-                    like = prog.start(keys, data, beta).params
+                    like = jax.eval_shape(prog.start, keys, data, beta).params  # the shapes; nothing runs
                     with open(ckpt(ln, rnd.index - 1), "rb") as fh:
                         params[ln] = serialization.from_bytes(like, fh.read())
                 action = jnp.asarray(np.repeat([SWITCHES.index(c.switch) for c in conds], study.seeds))
