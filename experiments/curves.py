@@ -39,10 +39,12 @@ def artefact_name(figure: str, family: str) -> str:
 def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str, ...]) -> dict:
     budget = budget.for_family(family)
     set_path = suite.training_set(family, budget)
+    reused = [a for a in algos if os.path.exists(os.path.join(suite.run_folder(budget, family, a), "params.msgpack"))]
     runs = {a: suite.train(a, set_path, suite.run_folder(budget, family, a), budget) for a in algos}
     scored = {key: suite.load_scored(suite.heldout_set(family, budget, zug=zug)) for key, zug in HELDOUT.items()}
     doc = {"figure": suite.FIGURE_OF[figure, family], "kind": figure, "family": family, **budget.record(),
-           "train_set": os.path.relpath(set_path, suite.ROOT), "runs": {}, "curves": {}, "final": {},
+           "train_set": os.path.relpath(set_path, suite.ROOT), "reused_runs": reused, "runs": {}, "curves": {},
+           "final": {},
            **{key: {} for key in HELDOUT}}
     for algo, out in runs.items():
         rows = suite.read_metrics(out)

@@ -49,6 +49,8 @@ def wall_times(results: str) -> list[str]:
                 runs[f"beta{row.get('setting', i + 1)}"] = row["run"]
             trained = ", ".join(f"{k} {r['seconds'] / 60:.1f} min" for k, r in runs.items()) or "none"
             script = f"{doc['script_seconds'] / 60:.1f} min" if "script_seconds" in doc else "not recorded"
+            if runs and set(doc.get("reused_runs", ())) >= set(runs):  # this script's run only scored them
+                script += " (scoring only: every run reused)"
             seeds = doc.get("weights_seeds", doc.get("seeds"))  # the cost-weight runs train fewer seeds
             budget = (f"{seeds} seeds x {doc.get('env_steps_per_seed', 0):,} steps" if runs else
                       f"{doc.get('repeats', '')} repeats")
