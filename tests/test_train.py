@@ -17,7 +17,7 @@ from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.agents.npe import npe
 from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set, sample_action
-from wta_jax.training.driver import Trainer, train_run
+from wta_jax.training.driver import Trainer, resolve_updates, train_run
 from wta_jax.agents.gsppo import TrainConfig, make_parts
 
 TINY = dict(num_envs=16, num_steps=8, seq_len=4, update_epochs=2, num_minibatches=2, hidden=16)
@@ -321,3 +321,19 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
                  set_params(zug_set), make_env_data(scenarios_from_set(zug_set), set_params(zug_set)), 4,
                  temperature=-1.0)
     assert not bad.exists()
+
+
+def test_env_steps_resolve_to_equal_steps_where_a_chunk_length_allows():
+    from wta_jax.training.config import RainbowConfig
+
+    def resolved(env_steps, n_units, chunk=10):
+        cfg, length = resolve_updates(RainbowConfig(num_envs=256, env_steps=env_steps), n_units, chunk)
+        return cfg.updates, length, cfg.updates * 256 * n_units
+
+    assert resolved(286_720, 10) == (112, 8, 286_720)  # s2: 14 chunks of 8, not 12 of 10 (307,200 steps)
+    assert resolved(573_440, 7) == (320, 10, 573_440)  # a multiple of the chunk: unchanged
+    assert resolved(256 * 10 * 113, 10) == (120, 10, 256 * 10 * 120)  # 113 updates: no divisor from 5 to 10
+    assert resolved(256 * 7 * 3, 7) == (3, 3, 256 * 7 * 3)  # fewer updates than a chunk: one chunk of them
+    cfg = RainbowConfig(updates=40)
+    assert resolve_updates(cfg, 7, 10) == (cfg, 10)  # no env_steps: the updates as given
+

@@ -43,13 +43,23 @@ def metric_columns(cfg: CommonConfig) -> tuple[str, ...]:
     return BASE_COLUMNS + tuple(agents.get(cfg.algo).METRICS)
 
 
-def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> CommonConfig:
-    """``cfg`` with ``updates`` set from ``env_steps`` (when > 0): the fewest whole chunks of updates that
-    reach at least ``env_steps`` environment steps per seed."""
+def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> tuple[CommonConfig, int]:
+    """``(cfg, chunk)`` with ``updates`` set from ``env_steps`` (when > 0): the fewest updates that reach at least
+    ``env_steps`` environment steps per seed, in chunks of the longest length from ``chunk`` down to half of it
+    that divides them (so that algorithms compared at equal steps get equal steps); where none does, the
+    fewest whole chunks of ``chunk`` updates (a few more steps).
+
+    Example: s2 (10 units) at 286,720 steps: 112 replay updates of 256 x 10 steps, in 14 chunks of 8
+    (whole chunks of 10 would have run 120 updates, 307,200 steps)."""
     if cfg.env_steps <= 0:
-        return cfg
-    per_chunk = cfg.env_steps_per_update(n_units) * chunk
-    return dataclasses.replace(cfg, updates=chunk * max(1, -(-cfg.env_steps // per_chunk)))
+        return cfg, chunk
+    updates = max(1, -(-cfg.env_steps // cfg.env_steps_per_update(n_units)))
+    if updates <= chunk:
+        return dataclasses.replace(cfg, updates=updates), updates
+    for length in range(chunk, (chunk + 1) // 2 - 1, -1):
+        if updates % length == 0:
+            return dataclasses.replace(cfg, updates=updates), length
+    return dataclasses.replace(cfg, updates=chunk * -(-updates // chunk)), chunk
 
 
 def versions() -> dict[str, str]:
@@ -195,7 +205,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
     """
     n_units = data.scen.unit_type.shape[1]
-    cfg = resolve_updates(cfg, n_units, max(1, min(chunk, cfg.updates)))
+    cfg, chunk = resolve_updates(cfg, n_units, max(1, min(chunk, cfg.updates)))
     trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
     columns = metric_columns(cfg)
     if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
