@@ -46,6 +46,7 @@ def run_family(figure: str, family: str, budget: suite.Budget, algos: tuple[str,
            "train_set": os.path.relpath(set_path, suite.ROOT), "reused_runs": reused, "runs": {}, "curves": {},
            "final": {},
            **{key: {} for key in HELDOUT}}
+    doc["myopic"] = {key: suite.myopic_scores(p, data, exact) for key, (p, data, exact) in scored.items()}
     for algo, out in runs.items():
         rows = suite.read_metrics(out)
         c = suite.curve(rows, "normalised_reward", budget.seeds)
@@ -90,6 +91,10 @@ def markdown(doc: dict, name: str, cmd: str) -> str:
                      f"{suite.pm(fin['feasible_share'], 100, 1)} % | {held_out(doc['heldout'][algo])} | "
                      f"{held_out(doc.get('heldout_zug', {}).get(algo))} | "
                      f"{doc['runs'][algo]['seconds'] / 60:.1f} min |")
+    if "myopic" in doc:  # the yardstick of no learning, on the same held-out scenarios
+        gap = lambda m: f"{100 * m['mean_gap']:.2f} | {m['feasible']:.1%}"  # noqa: E731
+        lines.append(f"| myopic greedy heuristic (no learning) | | | {gap(doc['myopic']['heldout'])} | "
+                     f"{gap(doc['myopic']['heldout_zug'])} | |")
     return "\n".join(lines)
 
 

@@ -223,6 +223,17 @@ def greedy_scores(policy_path: str, p, data, exact) -> dict:
     return out
 
 
+def myopic_scores(p, data, exact) -> dict:
+    """The myopic greedy heuristic's plans of a set (``wta solve --method greedy``): feasible share and mean
+    gap, the yardstick of no learning."""
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.solvers import solve
+
+    g = solve("greedy", p, data)
+    out = gap_to_exact(data, p, g.target, g.path, exact)
+    return {"feasible": out["feasible"], "mean_gap": out["mean_gap"]}
+
+
 # --------------------------------------------------------------------------------------------- result files
 def write_result(budget: Budget, name: str, doc: dict, markdown: str, started: float | None = None,
                  compact: bool = False) -> None:

@@ -54,6 +54,7 @@ def test_curves_quick_files_and_schema(comparison):
         assert np.all(np.diff(c["env_steps"]) > 0)
         assert len(on_disk["final"][algo]["normalised_reward"]) == 2
         assert len(on_disk["heldout"][algo]) == len(on_disk["heldout_zug"][algo]) == 2
+        assert 0.0 <= on_disk["myopic"]["heldout_zug"]["feasible"] <= 1.0
         for seed in on_disk["heldout"][algo] + on_disk["heldout_zug"][algo]:
             assert 0.0 <= seed["guarded"]["feasible"] <= 1.0
     # Every run of a set with known optima logs the column, per seed, finite, at most 0.
