@@ -36,13 +36,6 @@ QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((16, 100),), "local":
 LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 300),), "local": ((8, 100), (8, 400)), "ga": (50,)}
 
 
-def make_set(family: str, count: int, seed: int, folder: str) -> str:
-    """The held-out set of ``family`` on the bundled map (made once, then reused)."""
-    from experiments.evaluate_policy import make_set as make
-
-    return make(None, family, count, seed, os.path.join(folder, f"heldout_{family}_{count}_{seed}.npz"))
-
-
 def timed(fn):
     """``(result, seconds)`` of the second of two calls (the first compiles)."""
     import jax
@@ -100,6 +93,7 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     import jax.numpy as jnp
     import numpy as np
 
+    from experiments.evaluate_policy import held_out_set
     from wta_jax.env import make_env_data
     from wta_jax.io import atomic_write_text, load_set, set_params
     from wta_jax.model import cost_set, scenarios_from_set
@@ -110,7 +104,7 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     doc = json.load(open(path)) if os.path.exists(path) else {"family": family, "count": count, "rows": []}
     if doc.get("count") != count:
         doc = {"family": family, "count": count, "rows": []}
-    d = load_set(make_set(family, count, seed, folder))
+    d = load_set(held_out_set(family, "helsinki", count, seed, folder))
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
     policy = load_policy()

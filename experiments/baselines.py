@@ -27,7 +27,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from evaluate_policy import SECOND_MAP, load, make_set  # noqa: E402
+from evaluate_policy import held_out_set, load, make_set  # noqa: E402
 
 TRAIN_SET = os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz")
 # Ablations, trained and scored like the algorithms: name -> (algo, extra `wta train` options).
@@ -66,10 +66,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if not os.path.exists(TRAIN_SET):
         make_set(None, "s1", 1000, 0, TRAIN_SET)
-    sets = {"helsinki": make_set(None, "s1", args.count, 999, os.path.join(HERE, "results", "sets",
-                                                                          f"heldout_s1_{args.count}_999.npz")),
-            "zug": make_set(SECOND_MAP, "s1", args.count, 999, os.path.join(HERE, "results", "sets",
-                                                                           f"zug_s1_{args.count}_999.npz"))}
+    sets = {where: held_out_set("s1", where, args.count) for where in ("helsinki", "zug")}
     if args.eval_only:  # score the finished runs only (seeds missing from an algorithm are left out)
         runs = {(a, s): run_folder(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)
                 if os.path.exists(os.path.join(run_folder(a, args.env_steps, s), "params.msgpack"))}

@@ -117,8 +117,7 @@ def draw(doc: dict, out: str) -> None:
     axes[0].set_title(f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
                       f"bootstrap band)", fontsize=9)
     # The last stretch on a linear scale: down to -0.5, or to the best algorithm's final level if lower.
-    best_final = max(float(np.nanmean(c["mean"][-max(1, int(round(TAIL * len(c["mean"])))):]))
-                     for c in doc["curves"].values())
+    best_final = max(float(np.nanmean(f["normalised_reward"])) for f in doc["final"].values())
     axes[1].set_ylim(min(-0.5, 1.5 * best_final), 0.02)
     axes[1].set_title("the same, linear, the last stretch", fontsize=9)
     axes[1].legend(fontsize=8, loc="lower right")

@@ -37,6 +37,17 @@ def make_set(map_path, family, count, seed, out):
     return out
 
 
+def held_out_set(family: str, where: str, count: int, seed: int = 999, folder: str | None = None) -> str:
+    """A held-out set of ``family``, made once in ``folder`` (default ``experiments/results/sets``) and then
+    reused: ``where = "helsinki"``, the bundled map (``heldout_<family>_<count>_<seed>.npz``), or ``"zug"``, a
+    map no policy trains on (``zug_...``)."""
+    if where not in ("helsinki", "zug"):
+        raise ValueError(f"unknown held-out map {where!r}; choose helsinki or zug")
+    tag = "heldout" if where == "helsinki" else "zug"
+    out = os.path.join(folder or os.path.join(HERE, "results", "sets"), f"{tag}_{family}_{count}_{seed}.npz")
+    return make_set(None if where == "helsinki" else SECOND_MAP, family, count, seed, out)
+
+
 def load(set_path):
     from wta_jax.env import make_env_data
     from wta_jax.io import load_set, set_params

@@ -22,15 +22,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from experiments.anytime import RESULTS  # noqa: E402
-from experiments.evaluate_policy import SECOND_MAP, make_set  # noqa: E402
+from experiments.evaluate_policy import held_out_set  # noqa: E402
 
 LARGE = ("s4", "s5")  # beyond the exact solver: compared with the myopic heuristic
-
-
-def held_out_set(family: str, where: str, count: int, seed: int) -> str:
-    tag = "heldout" if where == "helsinki" else "zug"
-    out = os.path.join(RESULTS, "sets", f"{tag}_{family}_{count}_{seed}.npz")
-    return make_set(None if where == "helsinki" else SECOND_MAP, family, count, seed, out)
 
 
 def markdown(doc: dict) -> str:
