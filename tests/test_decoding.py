@@ -3,6 +3,7 @@ training on several sets at once."""
 from __future__ import annotations
 
 import json
+import types
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +16,8 @@ from wta_jax.commands import training_data
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import WtaFileError, set_params
 from wta_jax.model import cost, cost_set, scenarios_from_set, slice_tree
-from wta_jax.plan import (_to_set_order, load_policy, plan_set, polish, reorder_units, unit_orders)
+from wta_jax.plan import _to_set_order, load_policy, plan_set, polish, reorder_units, unit_orders
+from wta_jax.rounds import while_time_left
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +131,38 @@ def test_polish_never_worsens_and_keeps_its_budget(zug_env, policy):
     assert np.all(fp >= fg) and np.all(jp[fg] <= jg[fg] + 1e-6)
     with pytest.raises(ValueError, match="polish time must be positive"):
         plan_set(policy, p, data, polish_seconds=0.0)
+
+
+def test_rounds_stop_before_the_time_runs_out(monkeypatch):
+    import wta_jax.rounds as rounds
+
+    clock = [0.0]
+    monkeypatch.setattr(rounds, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+
+    def step(i, state):  # a round of one second that records its number
+        clock[0] += 1.0
+        return state + [i]
+
+    assert while_time_left(step, [], None) == ([0], 1)  # no limit: one round
+    assert while_time_left(step, [], None, min_rounds=3) == ([0, 1, 2], 3)
+    assert while_time_left(step, [], 3.5) == ([0, 1, 2], 3)  # a fourth would end at 4 s
+    assert while_time_left(step, [], 0.5) == ([0], 1)  # the first always runs
+
+
+def test_time_limited_drawing_is_never_worse_than_one_round(zug_env, policy):
+    p, data = zug_env
+    key = jax.random.PRNGKey(5)
+    for kw in (dict(samples=4), dict(starts=3, samples=2)):
+        t1, q1 = plan_set(policy, p, data, key=key, **kw)
+        t, q = plan_set(policy, p, data, key=key, sample_seconds=0.05, **kw)
+        j1, f1 = _figures(p, data, t1, q1)
+        j, f = _figures(p, data, t, q)
+        assert _replay_is_legal(p, data, t, q)
+        assert np.all(f >= f1) and np.all(j[f1] <= j1[f1] + 1e-6)  # round 0 is the single round's plan
+    with pytest.raises(ValueError, match="sampling time must be positive"):
+        plan_set(policy, p, data, samples=2, sample_seconds=0.0)
+    with pytest.raises(ValueError, match="needs --samples or --starts"):
+        plan_set(policy, p, data, sample_seconds=1.0)
 
 
 def test_a_scenario_plans_the_same_alone_and_padded_in_a_mixed_batch(zug_set, larger, policy):

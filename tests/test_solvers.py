@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import itertools
+import types
 import json
 
 import jax
@@ -102,6 +103,30 @@ def test_heuristics_feasible_on_generated_s1_and_never_better_than_exact(s1_set)
         f = cost_set(env_data.scen, env_data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
         assert np.asarray(f.feasible).all(), method
         assert np.all(np.asarray(f.J) >= exact.optimum - 1e-5), method
+
+
+def test_heuristics_run_at_least_one_round_and_more_only_while_time_is_left(zug_env, monkeypatch):
+    import wta_jax.rounds as rounds
+
+    p, env_data = zug_env
+    kw = {"chains": 4, "steps": 40}
+    one = solve("local", p, env_data, **kw)
+    # A budget shorter than a round: exactly the one round a run without a limit does (the same keys).
+    short = solve("local", p, env_data, time_limit=1e-9, **kw)
+    np.testing.assert_array_equal(one.target, short.target)
+    np.testing.assert_array_equal(one.path, short.path)
+    # The rounds' clock moves a second per reading: every round seems to take a second, so a batch given
+    # 4.5 s runs 2 rounds (start 0; round 1 from 1 to 2; at 3, 1.5 s left > 1; round 2 from 4 to 5; at 6 none).
+    clock = iter(range(10_000))
+    monkeypatch.setattr(rounds, "time", types.SimpleNamespace(perf_counter=lambda: float(next(clock))))
+    counted = []
+    real = rounds.jax.block_until_ready
+    monkeypatch.setattr(rounds.jax, "block_until_ready", lambda x: counted.append(1) or real(x))
+    longer = solve("local", p, env_data, time_limit=4.5 / env_data.num_scenarios, **kw)
+    assert len(counted) == 2
+    j1 = cost_set(env_data.scen, env_data.der, p, jnp.asarray(one.target), jnp.asarray(one.path)).J
+    j2 = cost_set(env_data.scen, env_data.der, p, jnp.asarray(longer.target), jnp.asarray(longer.path)).J
+    assert np.all(np.asarray(j2) <= np.asarray(j1) + 1e-6)  # the second round starts from the first's plans
 
 
 def test_random_solver_obeys_masks(zug_env):

@@ -304,6 +304,10 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     assert len(json.loads(out.read_text())) == zug_set["unit_type"].shape[0]
     assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--sampling", "joint",
                      "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert wta_main(["plan", "--set", str(set_path), "--samples", "2", "--starts", "2", "--sample-seconds", "0.01",
+                     "--out", str(out)]) == 0
+    assert "rounds for 0.01 s per scenario" in capsys.readouterr().out
     from wta_jax.commands import PlanConfig
     from wta_jax.plan import SAMPLE_TEMPERATURE
 

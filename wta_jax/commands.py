@@ -243,6 +243,9 @@ class PlanConfig:
     guard: bool = _f(True, "greedy plans never take an action after which no feasible plan remains (the cover "
                            "guard, wta_jax.guard; exact on s1)")
     starts: int = _f(1, "multi-start: the best of greedy plans in this many unit orders (the first: the set's)")
+    sample_seconds: float | None = _f(None, "seconds per scenario of drawing (batched): rounds of --starts unit "
+                                            "orders and --samples rollouts while time is left, at least one; "
+                                            "the best plan found is kept")
     orders: str = _f("any", "unit orders of --starts (and of the samples with it): any permutation, or "
                             "within types only", ["any", "type"])
     polish: float | None = _f(None, "seconds per scenario of local search from the best plan (batched; rounds "
@@ -273,13 +276,15 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
                             temperature=cfg.temperature, sampling=cfg.sampling, guard=cfg.guard, starts=cfg.starts,
                             orders=cfg.orders, polish_steps=cfg.polish_steps or (300 if cfg.polish else 0),
-                            polish_seconds=cfg.polish, polish_chains=cfg.polish_chains)
+                            polish_seconds=cfg.polish, polish_chains=cfg.polish_chains,
+                            sample_seconds=cfg.sample_seconds)
     dt = time.perf_counter() - t0
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, arrays_to_plans(target, path))
     s = target.shape[0]
     how = "greedy" if cfg.samples == 0 else f"best of {cfg.samples} samples"
     how += f", {cfg.starts} unit orders" if cfg.starts > 1 else ""
+    how += f", rounds for {cfg.sample_seconds:g} s per scenario" if cfg.sample_seconds else ""
     how += ", polished" if cfg.polish or cfg.polish_steps else ""
     print(f"planned {s} scenarios ({how}) in "
           f"{dt:.2f} s, {1000 * dt / s:.2f} ms per scenario (compile included); mean J "

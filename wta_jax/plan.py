@@ -13,7 +13,6 @@ import dataclasses
 import functools
 import json
 import os
-import time
 from typing import Any
 
 import chex
@@ -27,6 +26,7 @@ from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
+from wta_jax.rounds import while_time_left
 from wta_jax.training.config import CommonConfig, config_class
 
 # The shipped policy travels inside the package (a byte-identical copy of checkpoints/default/params.msgpack,
@@ -308,22 +308,25 @@ def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path
     """
     from wta_jax.solvers.search import local_set
 
-    t0 = time.perf_counter()
-    rounds, last = 0, 0.0
-    while rounds < min_rounds or (seconds is not None and seconds - (time.perf_counter() - t0) > last):
-        r0 = time.perf_counter()
+    def step(_, state):
+        t, q, key = state
         key, k = jax.random.split(key)
-        target, path = jax.block_until_ready(local_set(p, data, index, jnp.asarray(target), jnp.asarray(path), k,
-                                                       chains, steps, t_hi, t_lo))
-        rounds, last = rounds + 1, time.perf_counter() - r0
+        return (*local_set(p, data, index, jnp.asarray(t), jnp.asarray(q), k, chains, steps, t_hi, t_lo), key)
+
+    (target, path, _), rounds = while_time_left(step, (target, path, key), seconds, min_rounds)
     return np.asarray(target), np.asarray(path), rounds
+
+
+def _per_batch(seconds: float | None, index: chex.Array) -> float | None:
+    """A time per scenario as the time of a batch of scenarios ``index``."""
+    return None if seconds is None else seconds * int(index.shape[0])
 
 
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
              batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
              sampling: str = "target", guard: bool = True, starts: int = 1, orders: str = "any",
-             polish_steps: int = 0, polish_seconds: float | None = None, polish_chains: int = 8
-             ) -> tuple[np.ndarray, np.ndarray]:
+             polish_steps: int = 0, polish_seconds: float | None = None, polish_chains: int = 8,
+             sample_seconds: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
 
@@ -336,7 +339,9 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     (:func:`unit_orders`, ``orders``: ``"type"`` or ``"any"``), keeping the best; with ``samples`` too, each
     sampled rollout then runs in a random order. ``polish_steps`` / ``polish_seconds`` (per scenario): local
     search from the best plan so far (:func:`polish`). Each stage keeps the best plan of the ones before, so
-    none makes a plan worse.
+    none makes a plan worse. ``sample_seconds`` (per scenario, batched): rounds of the multi-start and sampling
+    stages (``starts - 1`` new unit orders, then ``samples`` new rollouts) while the time is left, at least one
+    (:func:`while_time_left`); without it, one round.
 
     ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
     8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
@@ -356,6 +361,10 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                          f"{starts}, {samples}, {polish_steps}, {polish_chains}")
     if polish_seconds is not None and not polish_seconds > 0:
         raise ValueError(f"the polish time must be positive, not {polish_seconds}")
+    if sample_seconds is not None and not sample_seconds > 0:
+        raise ValueError(f"the sampling time must be positive, not {sample_seconds}")
+    if sample_seconds is not None and starts == 1 and samples == 0:
+        raise ValueError("a sampling time needs --samples or --starts to draw rounds of")
     if samples and not policy.config.stochastic:
         raise ValueError(f"a {policy.config.algo} network has no stochastic policy to sample from (its greedy "
                          f"plan takes the best legal action by Q); plan it greedily, with --starts for more plans")
@@ -369,16 +378,27 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
         t, q, ok = (np.array(x) for x in greedy_batch(policy.config, p, policy.params, data, idx, False))
         if guard:
             _guarded_greedy(policy, p, data, np.asarray(idx), t, q, ok)
-        if starts > 1:
-            t, q = _best_of_starts(policy.config, p, policy.params, data, starts, idx, orders,
-                                   jax.random.fold_in(k, 1), jnp.asarray(t), jnp.asarray(q))
-        if samples:
-            t, q = _best_of_samples(policy.config, p, policy.params, data, samples, idx, k, jnp.asarray(t),
-                                    jnp.asarray(q), float(temperature), sampling, orders if starts > 1 else None)
+        k_starts = jax.random.fold_in(k, 1)
+
+        def draw(i, tq):
+            """One round: greedy plans in ``starts - 1`` new unit orders, then ``samples`` new rollouts, keeping
+            the best; round 0 uses the keys a single round always did, so plans without a time limit are
+            unchanged."""
+            t, q = map(jnp.asarray, tq)
+            if starts > 1:
+                t, q = _best_of_starts(policy.config, p, policy.params, data, starts, idx, orders,
+                                       jax.random.fold_in(k_starts, i) if i else k_starts, t, q)
+            if samples:
+                t, q = _best_of_samples(policy.config, p, policy.params, data, samples, idx,
+                                        jax.random.fold_in(k, 1000 + i) if i else k, t, q, float(temperature),
+                                        sampling, orders if starts > 1 else None)
+            return t, q
+
+        if starts > 1 or samples:
+            (t, q), _ = while_time_left(draw, (t, q), _per_batch(sample_seconds, idx))
         if polish_steps or polish_seconds:
-            seconds = None if polish_seconds is None else polish_seconds * int(idx.shape[0])
             t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(k, 2), polish_steps or 300, polish_chains,
-                             seconds)
+                             _per_batch(polish_seconds, idx))
         if repair:
             t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
         ts.append(np.asarray(t))

@@ -15,6 +15,7 @@ import numpy as np
 from wta_jax.env import EnvData
 from wta_jax.model import cost_set
 from wta_jax.params import Params
+from wta_jax.rounds import while_time_left
 from wta_jax.solvers.exact import MAX_UNITS, TooLargeError, solve_exact
 
 METHODS = ("exact", "ga", "greedy", "local", "random")
@@ -41,8 +42,9 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
           generations: int = 200, batch: int = 256, progress: str | None = None) -> SolveResult:
     """Solve every scenario of ``data`` with ``method``.
 
-    ``time_limit`` (seconds per scenario) bounds the heuristics: ``local`` and ``ga`` run in rounds and stop
-    starting new rounds once the budget of the batch is spent. ``progress``: a label for a progress line on
+    ``time_limit`` (seconds per scenario) bounds the heuristics: ``local`` and ``ga`` run in rounds, each
+    from the best plans so far, while the batch's time left exceeds the last round's
+    (:func:`wta_jax.rounds.while_time_left`); at least one round. ``progress``: a label for a progress line on
     stderr while ``exact`` works through the scenarios (default: none).
     """
     if method not in METHODS:
@@ -78,7 +80,6 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
     ts, qs = [], []
     for start in range(0, s_count, batch):
         idx = jnp.arange(start, min(start + batch, s_count))
-        tb0 = time.perf_counter()
         budget = None if time_limit is None else time_limit * idx.shape[0]
         key, k1 = jax.random.split(key)
         if method == "random":
@@ -86,17 +87,14 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
         else:
             t, q = greedy_set(p, data, idx, True)
             if method in ("local", "ga"):
-                rounds = 0
-                while True:
+                def search(_, state):
+                    t, q, key = state
                     key, k2 = jax.random.split(key)
                     if method == "local":
-                        t, q = local_set(p, data, idx, t, q, k2, chains, steps)
-                    else:
-                        t, q = ga_set(p, data, idx, t, q, k2, population, generations)
-                    rounds += 1
-                    spent = time.perf_counter() - tb0
-                    if budget is None or spent * (rounds + 1) / rounds > budget:
-                        break
+                        return (*local_set(p, data, idx, t, q, k2, chains, steps), key)
+                    return (*ga_set(p, data, idx, t, q, k2, population, generations), key)
+
+                (t, q, key), _ = while_time_left(search, (t, q, key), budget)
         ts.append(np.asarray(t))
         qs.append(np.asarray(q))
     target, path = np.concatenate(ts), np.concatenate(qs)
