@@ -32,7 +32,8 @@ from evaluate_policy import held_out_set, load, make_set  # noqa: E402
 TRAIN_SET = os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz")
 # Ablations, trained and scored like the algorithms: name -> (algo, extra `wta train` options).
 VARIANTS = {"crossq-nobrn": ("crossq", ["--critic-norm", "none"]),
-            "crossq-separate": ("crossq", ["--critic-norm", "separate", "--no-norm-weights"])}
+            "crossq-separate": ("crossq", ["--critic-norm", "separate", "--no-norm-weights", "--norm-terminal"]),
+            "crossq-terminal": ("crossq", ["--norm-terminal"])}  # terminal next states in the statistics
 
 
 def run_folder(name: str, env_steps: int, seed: int) -> str:

@@ -6,8 +6,13 @@ their training curves and their greedy plans on the validation set.
 
 Every run is ``wta train --algo crossq`` on the 1,000-scenario Helsinki training set at the defaults (lr 3e-4,
 initial temperature 0.01) with the options below; the table gives the mean training final ``J`` (stochastic
-episodes) over updates 41-50, 91-100 and 141-150 and the greedy plans' gap on the validation set (Helsinki s1,
-seed 555), with and without the cover guard. Writes ``experiments/results/crossq_design.json`` and ``.md``.
+episodes) over updates 41-50, 91-100 and the last 10, the critic loss, and the greedy plans' gap on the
+validation set (Helsinki s1, seed 555), with and without the cover guard. Writes
+``experiments/results/crossq_design.json`` and ``.md`` (``--name``).
+
+The first screen (150 updates, the first ten variants) counted the terminal next states in the statistics
+(``--norm-terminal``), as every CrossQ run did then; the second (``--updates 300 --name crossq_design_300``
+with the variants it names) found that this is what made the normalised critics diverge.
 """
 from __future__ import annotations
 
@@ -29,25 +34,38 @@ from evaluate_policy import load, make_set  # noqa: E402
 
 # name -> (wta train options, what it is)
 VARIANTS = {
-    "separate": (["--critic-norm", "separate", "--no-norm-weights"],
+    "separate": (["--critic-norm", "separate", "--norm-terminal", "--no-norm-weights"],
                  "reserve and option layers normalised apart (the first design)"),
-    "separate, actor joint": (["--critic-norm", "separate", "--no-norm-weights", "--actor-stats", "joint"],
+    "separate, actor joint": (["--critic-norm", "separate", "--norm-terminal", "--no-norm-weights",
+                               "--actor-stats", "joint"],
                               "... the policy reads the critics with the joint batch's statistics"),
-    "separate, actor running": (["--critic-norm", "separate", "--no-norm-weights", "--actor-stats", "running"],
+    "separate, actor running": (["--critic-norm", "separate", "--norm-terminal", "--no-norm-weights",
+                                 "--actor-stats", "running"],
                                 "... the policy reads the critics in inference mode"),
-    "separate, plain BN": (["--critic-norm", "separate", "--no-norm-weights", "--brn-warmup", "1.0"],
+    "separate, plain BN": (["--critic-norm", "separate", "--norm-terminal", "--no-norm-weights",
+                            "--brn-warmup", "1.0"],
                            "... batch normalisation for the whole run (no renormalisation)"),
-    "separate, plain BN, actor joint": (["--critic-norm", "separate", "--no-norm-weights", "--brn-warmup", "1.0",
+    "separate, plain BN, actor joint": (["--critic-norm", "separate", "--norm-terminal", "--no-norm-weights",
+                                         "--brn-warmup", "1.0",
                                          "--actor-stats", "joint"], ""),
-    "shared": (["--critic-norm", "shared", "--no-norm-weights"],
+    "shared": (["--critic-norm", "shared", "--norm-terminal", "--no-norm-weights"],
                "the reserve is one more option of the normalised layer, one output layer (the default)"),
-    "shared, weighted": (["--critic-norm", "shared", "--norm-weights"],
+    "shared, weighted": (["--critic-norm", "shared", "--norm-terminal", "--norm-weights"],
                          "... statistics over (s, a) and (s', a' ~ pi), as CrossQ's batches"),
-    "shared, weighted, actor joint": (["--critic-norm", "shared", "--norm-weights", "--actor-stats", "joint"], ""),
-    "shared, weighted, actor running": (["--critic-norm", "shared", "--norm-weights", "--actor-stats", "running"],
-                                        ""),
+    "shared, weighted, actor joint": (["--critic-norm", "shared", "--norm-terminal", "--norm-weights",
+                                       "--actor-stats", "joint"], ""),
+    "shared, weighted, actor running": (["--critic-norm", "shared", "--norm-terminal", "--norm-weights",
+                                         "--actor-stats", "running"], ""),
     "none": (["--critic-norm", "none"], "no normalisation: SAC without target networks"),
+    "shared, no terminal": (["--critic-norm", "shared", "--no-norm-weights", "--no-norm-terminal"],
+                            "... terminal next states (never bootstrapped from) left out of the statistics"),
+    "shared, weighted, no terminal": (["--critic-norm", "shared", "--norm-weights", "--no-norm-terminal"], ""),
+    "shared, plain BN": (["--critic-norm", "shared", "--norm-terminal", "--no-norm-weights", "--brn-warmup", "1.0"],
+                         "... batch normalisation for the whole run"),
+    "shared, no terminal, momentum 0.9": (["--critic-norm", "shared", "--no-norm-weights", "--no-norm-terminal",
+                                           "--brn-momentum", "0.9"], ""),
 }
+FIRST_SCREEN = list(VARIANTS)[:10]  # the 150-update screen of crossq_design.md
 
 
 def folder(name: str) -> str:
@@ -57,9 +75,14 @@ def folder(name: str) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=150)
-    ap.add_argument("--runs", default=os.path.join(ROOT, "checkpoints", "crossq_design"))
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--runs", default=None, help="where the runs live (default checkpoints/crossq_design, with "
+                                                 "_UPDATES appended unless 150)")
+    ap.add_argument("--variants", nargs="+", default=FIRST_SCREEN, choices=list(VARIANTS))
+    ap.add_argument("--name", default="crossq_design", help="results file name in experiments/results/")
     args = ap.parse_args(argv)
+    if args.runs is None:
+        args.runs = os.path.join(ROOT, "checkpoints", "crossq_design" + ("" if args.updates == 150 else
+                                                                         f"_{args.updates}"))
     train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
     valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
     wta = os.path.join(os.path.dirname(sys.executable), "wta")
@@ -76,11 +99,14 @@ def main(argv=None):
     for name in args.variants:
         out = os.path.join(args.runs, folder(name))
         with open(os.path.join(out, "metrics.csv"), encoding="utf-8") as fh:
-            J = np.array([float(r["mean_final_J"]) for r in csv.DictReader(fh)])
+            log = list(csv.DictReader(fh))
+        J = np.array([float(r["mean_final_J"]) for r in log])
+        loss = np.array([float(r["critic_loss"]) for r in log])
         pol = load_policy(os.path.join(out, "params.msgpack"))
         row = {"variant": name, "options": " ".join(VARIANTS[name][0]), "what": VARIANTS[name][1],
                "J_41_50": float(J[40:50].mean()), "J_91_100": float(J[90:100].mean()),
-               "J_last10": float(J[-10:].mean())}
+               "J_last10": float(J[-10:].mean()), "critic_loss_last10": float(loss[-10:].mean()),
+               "critic_loss_max": float(loss[len(loss) // 10:].max())}
         for guard in (True, False):
             t, q = plan_set(pol, p, data, 0, guard=guard)
             g = gap_to_exact(data, p, t, q, exact)
@@ -90,18 +116,26 @@ def main(argv=None):
                 row["reserve_per_scenario"] = float((t < 0).sum(1).mean())
         rows.append(row)
         print(row, flush=True)
-    with open(os.path.join(HERE, "results", "crossq_design.json"), "w") as fh:
+    with open(os.path.join(HERE, "results", args.name + ".json"), "w") as fh:
         json.dump({"updates": args.updates, "rows": rows}, fh, indent=2)
-    lines = [f"CrossQ critic designs, {args.updates} updates each (`python experiments/crossq_design.py`): mean "
+    command = "python experiments/crossq_design.py" + (f" --updates {args.updates}" if args.updates != 150 else "")
+    if args.variants != FIRST_SCREEN:
+        command += " --variants " + " ".join(f"'{v}'" for v in args.variants)
+    if args.name != "crossq_design":
+        command += f" --name {args.name}"
+    lines = [f"CrossQ critic designs, {args.updates} updates each (`{command}`): mean "
              "training final J of the stochastic episodes (all-reserve plans cost 40), and the greedy plans on "
-             "the validation set (256 Helsinki s1 scenarios, seed 555).", "",
-             "| variant | options | J, updates 41-50 | 91-100 | last 10 | greedy gap (guard) | reserve per plan | "
-             "feasible without guard | gap without guard |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "the validation set (256 Helsinki s1 scenarios, seed 555); the critic loss of the last 10 updates and its "
+             "largest after the first tenth of the run.", "",
+             "| variant | options | J, updates 41-50 | 91-100 | last 10 | critic loss, last 10 | max | greedy gap "
+             "(guard) | reserve per plan | feasible without guard | gap without guard |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['variant']} | `{r['options']}` | {r['J_41_50']:.2f} | {r['J_91_100']:.2f} | "
-                     f"{r['J_last10']:.2f} | {100 * r['guarded_gap']:.2f} % | {r['reserve_per_scenario']:.2f} | "
+                     f"{r['J_last10']:.2f} | {r['critic_loss_last10']:.3g} | {r['critic_loss_max']:.3g} | "
+                     f"{100 * r['guarded_gap']:.2f} % | {r['reserve_per_scenario']:.2f} | "
                      f"{r['unguarded_feasible']:.1%} | {100 * r['unguarded_gap']:.2f} % |")
-    with open(os.path.join(HERE, "results", "crossq_design.md"), "w") as fh:
+    with open(os.path.join(HERE, "results", args.name + ".md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
     print("\n".join(lines))
 

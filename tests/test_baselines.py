@@ -209,6 +209,17 @@ def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
     q_m, _ = critic.apply(v, no_res, train=True, mutable=["batch_stats"])
     np.testing.assert_allclose(np.asarray(q_w), np.asarray(q_m), rtol=1e-5, atol=1e-5)
     assert not np.allclose(np.asarray(q_w), np.asarray(q))  # the reserve rows do move the statistics
+    # A state of weight 0 (a terminal next state) is out of every layer's statistics: whatever it holds, the
+    # other states' Q and the updated running statistics are those of the batch without it.
+    rows = jnp.asarray([1.0, 1.0, 1.0, 0.0])
+    junk = jax.tree_util.tree_map(lambda x: x.at[3].set(x[3] * 7.0 + 3.0) if x.dtype == jnp.float32 else x, obs)
+    q_r, s_r = critic.apply(v, junk, train=True, state_weights=rows, mutable=["batch_stats"])
+    three = jax.tree_util.tree_map(lambda x: x[:3], obs)
+    q_3, s_3 = critic.apply(v, three, train=True, mutable=["batch_stats"])
+    np.testing.assert_allclose(np.asarray(q_r[:3]), np.asarray(q_3), rtol=1e-5, atol=1e-5)
+    chex.assert_trees_all_close(s_r, s_3, rtol=1e-5, atol=1e-6)
+    q_j, _ = critic.apply(v, junk, train=True, mutable=["batch_stats"])
+    assert not np.allclose(np.asarray(q_j[:3]), np.asarray(q_3))  # counted, the junk state moves them
 
 
 # --------------------------------------------------------------------------------------------- replay

@@ -21,12 +21,18 @@ CrossQ normalises over ``(s, a)`` rows; a critic that scores every action at onc
 the hidden layer of the head holds one row per legal action of each state of the joint batch -- every
 ``(target, path)`` option **and the reserve** (``critic_norm="shared"``: one set of statistics, one output
 layer) -- and the context layer one row per state. Normalising the reserve in a layer of its own
-(``"separate"``, the first design) puts ``Q(reserve)`` and ``Q(option)`` on scales that drift apart as the
-statistics move: in 150-update runs the policy collapsed to all-reserve plans (training ``J`` near 40) within
-~10 updates, with the critic loss diverging, for good where it read the critics as they were trained (the
-joint batch's statistics, or inference mode) and for a while where it read them with the minibatch's own; the
-shared layer did not collapse. No design with batch normalisation matched the critic without any (``"none"``,
-SAC without target networks) in those runs: ``experiments/results/crossq_design.md``.
+(``"separate"``, the first design) let ``Q(reserve)`` and ``Q(option)`` drift apart, and the policy
+collapsed to all-reserve plans.
+
+**Terminal next states are left out of the statistics** (``norm_terminal=False``). An episode here ends after
+its last unit, and the "next state" of the last step is the finished plan: no decision is taken there, its
+``Q`` is never bootstrapped from (``1 - terminal`` is 0) and so no loss anchors it, yet counted in the joint
+batch it is one state in ``N`` of the next states' statistics. Counted, every normalised design diverged
+after a hundred-odd updates (in 300-update runs the training ``J`` fell below 2.5 by update 100, then rose to
+8.8-10.7 over the last 10 updates, critic loss 2.4-4.5; greedy plans 47-101 % above the optimum at 1.79 M
+steps); left out, the same critic trains as smoothly as one without normalisation (``J`` 1.31, critic loss
+0.007 over the last 10 of 300 updates): ``experiments/results/crossq_design_300.md``. In the authors' tasks
+a terminal observation is a real state of the system, one the critic also meets as a current state.
 """
 from __future__ import annotations
 
@@ -88,14 +94,15 @@ def make_parts(cfg, params_model: Params):
                            buffer=strong(buffer.init(example_transition(env.N))), key=key,
                            update=jnp.zeros((), jnp.int32))
 
-    def q_train(params, stats, obs, weights=None, train=True):
+    def q_train(params, stats, obs, weights=None, train=True, rows=None):
         """``Q [2, B, A]`` of the twins and their new batch statistics: training mode (the batch's statistics,
-        the running ones updated) or inference mode (``train=False``: the running statistics, unchanged)."""
+        the running ones updated) or inference mode (``train=False``: the running statistics, unchanged).
+        ``rows [B]``: each state's weight in the statistics (default 1)."""
         def one(p, s):
             if cfg.critic_norm == "none" or not train:
                 return critic.apply({"params": p, "batch_stats": s}, obs), {"batch_stats": s}
             return critic.apply({"params": p, "batch_stats": s}, obs, train=True, weights=weights,
-                                mutable=["batch_stats"])
+                                state_weights=rows, mutable=["batch_stats"])
 
         q, new = jax.vmap(one)(params, stats)
         return q, new["batch_stats"]
@@ -117,13 +124,16 @@ def make_parts(cfg, params_model: Params):
             logp_next = masked_log_softmax(actor.apply(r.params, obs_next, method=actor.logits),
                                            obs_next.action_mask)
             both = joint(obs, obs_next)
+            # A terminal next state is the plan's end, not a decision state: its Q is never used (nothing is
+            # bootstrapped from it), and norm_terminal=False keeps it out of the statistics too.
+            rows = jnp.concatenate([jnp.ones(b), jnp.where(cfg.norm_terminal, 1.0, 1.0 - batch.terminal)], 0)
             w_both = None
             if cfg.norm_weights:  # the statistics of (s, a) and (s', a' ~ pi), as in CrossQ
                 w_both = jnp.concatenate([jax.nn.one_hot(batch.action, obs.action_mask.shape[-1]),
                                           jnp.exp(logp_next)], 0)
 
             def critic_loss(params):
-                q, new_stats = q_train(params, r.critic["batch_stats"], both, w_both)  # [2, 2B, A]
+                q, new_stats = q_train(params, r.critic["batch_stats"], both, w_both, rows=rows)  # [2, 2B, A]
                 q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:])
                 v_next = soft_value(q_next.min(0), logp_next, obs_next.action_mask, alpha)
                 y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal, v_next))
@@ -139,7 +149,7 @@ def make_parts(cfg, params_model: Params):
             if cfg.actor_stats == "running":
                 q_now = q_train(critics["params"], critics["batch_stats"], obs, train=False)[0].min(0)
             elif cfg.actor_stats == "joint":
-                q_now = q_train(critics["params"], critics["batch_stats"], both, w_both)[0][:, :b].min(0)
+                q_now = q_train(critics["params"], critics["batch_stats"], both, w_both, rows=rows)[0][:, :b].min(0)
             else:
                 w_now = None
                 if cfg.norm_weights:

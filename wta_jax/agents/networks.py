@@ -281,8 +281,13 @@ class OptionQ(nn.Module):
     brn_momentum: float = 0.99
 
     @nn.compact
-    def __call__(self, obs: Observation, train: bool = False, weights: chex.Array | None = None) -> chex.Array:
+    def __call__(self, obs: Observation, train: bool = False, weights: chex.Array | None = None,
+                 state_weights: chex.Array | None = None) -> chex.Array:
+        """``weights [..., 1 + K L]``: each action's weight in the option layer's statistics (default: the
+        legal actions, 1 each); ``state_weights [...]``: each state's weight in every layer's statistics
+        (default 1; 0 leaves a state out of them, as CrossQ's terminal next states)."""
         H = self.hidden
+        rows = jnp.ones(obs.J_now.shape) if state_weights is None else state_weights
         dense = lambda name, bias=True: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
                                                  kernel_init=orthogonal(jnp.sqrt(2.0)))
 
@@ -292,7 +297,7 @@ class OptionQ(nn.Module):
             return nn.relu(x)
 
         emb = Encoder(H, recurrent=False, name="encoder").embed(obs)
-        ctx = act(dense("context")(emb.x), "context_norm")
+        ctx = act(dense("context")(emb.x), "context_norm", rows)
         k, l = emb.options.shape[-3], emb.options.shape[-2]
         x = emb.options + dense("target_in")(emb.targets)[..., None, :] + dense("context_in", False)(ctx)[
             ..., None, None, :]
@@ -303,9 +308,11 @@ class OptionQ(nn.Module):
             # actions of the batch) and one output layer, so Q(reserve) and Q(option) stay on one scale.
             both = jnp.concatenate([res[..., None, :], x], -2)  # [..., 1 + K L, H]
             w = obs.action_mask if weights is None else jnp.where(obs.action_mask, weights, 0.0)
+            w = w * rows[..., None]
             return obs.J_now[..., None] - nn.Dense(1, name="option_out")(act(both, "option_norm", w))[..., 0]
-        f_opt = nn.Dense(1, name="option_out")(act(x, "option_norm", obs.action_mask[..., 1:]))[..., 0]
-        f_res = nn.Dense(1, name="reserve_out")(act(res, "reserve_norm"))[..., 0]
+        option_rows = obs.action_mask[..., 1:] * rows[..., None]
+        f_opt = nn.Dense(1, name="option_out")(act(x, "option_norm", option_rows))[..., 0]
+        f_res = nn.Dense(1, name="reserve_out")(act(res, "reserve_norm", rows))[..., 0]
         f = jnp.concatenate([f_res[..., None], f_opt], -1)
         return obs.J_now[..., None] - f
 

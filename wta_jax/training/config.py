@@ -235,6 +235,10 @@ class CrossQConfig(SoftConfig):
     norm_weights: bool = _f(False, "statistics of the normalised option layer over the actions of the loss, (s, a) "
                                    "and (s', a' ~ pi), as CrossQ's (s, a) batches, instead of over every legal "
                                    "action (150-update runs: learnt, then drifted further than without)")
+    norm_terminal: bool = _f(False, "terminal next states count in the critics' normalisation statistics "
+                                    "(off by default: their Q is never bootstrapped from, nothing anchors it, "
+                                    "and counted they made every normalised critic diverge, "
+                                    "experiments/results/crossq_design_300.md)")
     actor_stats: str = _f("batch", "statistics the policy step reads the critics with: 'batch' (the minibatch's "
                                    "own), 'joint' (the joint batch of current and next observations) or "
                                    "'running' (inference mode)", ["batch", "joint", "running"])
