@@ -1,0 +1,184 @@
+"""Imitation of exact plans as a polish of the RL policy: behaviour cloning of the exact solver's plans on the
+training sets of s1-s3, from the shipped GSPPO policy, with the validation greedy gap tracked along the way.
+
+    python experiments/imitation.py                          # s1 s2 s3 training sets, 600 steps
+    python experiments/imitation.py --families s1 --steps 300
+
+Trains :mod:`wta_jax.agents.imitation` on the exact plans of the 1,000-scenario Helsinki training sets
+(``experiments/results/sets/train_<family>_1000_0.npz``, the sets the RL policies trained on; the plans are
+solved once and cached in ``--out``), evaluating greedy plans on validation sets (Helsinki, seed 555, 256
+scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports the parameters of the
+step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's config, so ``wta plan
+--params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and ``<name>.png``.
+Score the export on the held-out sets with ``experiments/policy_sizes.py``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+from evaluate_policy import load, make_set  # noqa: E402
+
+RESULTS = os.path.join(HERE, "results")
+
+
+def expert_plans(set_path: str, folder: str):
+    """The exact plans of a set: ``(p, data, target, path, found)``, solved once and cached in ``folder``
+    (keyed by the set file's SHA-256)."""
+    import numpy as np
+
+    from wta_jax.env import make_env_data
+    from wta_jax.io import load_set, set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.solvers import solve
+
+    d = load_set(set_path)
+    p = set_params(d)
+    data = make_env_data(scenarios_from_set(d), p)
+    with open(set_path, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()  # a set rewritten under the same name is solved anew
+    cache = os.path.join(folder, "plans_" + os.path.basename(set_path))
+    if os.path.exists(cache):
+        z = np.load(cache)
+        if str(z["sha256"]) == digest:
+            return p, data, z["target"], z["path"], z["found"]
+    res = solve("exact", p, data, progress=f"exact {os.path.basename(set_path)}")
+    tmp = cache + ".tmp.npz"
+    np.savez(tmp, target=res.target, path=res.path, found=res.found, sha256=digest)
+    os.replace(tmp, cache)
+    return p, data, res.target, res.path, res.found
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--families", nargs="+", default=["s1", "s2", "s3"])
+    ap.add_argument("--sets", nargs="+", default=None, metavar="FAMILY=SET.npz",
+                    help="more training sets, each added to its family's (within 12 units)")
+    ap.add_argument("--init", default=None, help="initial policy (default: the shipped one)")
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--eval-every", type=int, default=100)
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--value-coef", type=float, default=0.5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=os.path.join(ROOT, "checkpoints", "imitation"))
+    ap.add_argument("--name", default="imitation", help="results file stem in experiments/results/")
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import optax
+
+    from wta_jax.agents.imitation import METRICS, expert_actions, expert_trajectories, make_imitation
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.plan import Policy, export_policy, load_policy, plan_set
+
+    init = load_policy(args.init)
+    cfg, net = init.config, init.network
+    extra_sets = [item.split("=", 1) for item in args.sets or []]
+    unknown = sorted({fam for fam, _ in extra_sets} - set(args.families))
+    if unknown:
+        raise SystemExit(f"--sets names families not in --families: {', '.join(unknown)}")
+    trajectories, sizes = [], {}
+    for fam in args.families:
+        paths = [make_set(None, fam, 1000, 0, os.path.join(RESULTS, "sets", f"train_{fam}_1000_0.npz"))]
+        paths += [path for f, path in extra_sets if f == fam]
+        parts = []
+        for path in paths:  # a family's sets share its sizes; their trajectories are concatenated
+            p, data, target, plan_path, found = expert_plans(path, args.out)
+            env = cfg.policy_env(p, data)
+            index = np.flatnonzero(found)
+            actions = expert_actions(target[index], plan_path[index], env.L)
+            parts.append(expert_trajectories(env, jnp.asarray(index), jnp.asarray(actions)))
+        trajectories.append(jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=-1 if x[0].ndim == 1 else 1),
+                                                   *parts))
+        sizes[fam] = int(trajectories[-1].final_J.shape[0])
+        print(f"{fam}: {sizes[fam]} exact plans from {len(paths)} set(s)", flush=True)
+    valid = {fam: load(make_set(None, fam, 256, 555, os.path.join(RESULTS, "sets", f"valid_{fam}_256_555.npz")))
+             for fam in args.families}
+
+    def validation(params) -> dict:
+        out = {}
+        for fam, (p, data, exact) in valid.items():
+            t, q = plan_set(Policy(cfg, params), p, data)
+            g = gap_to_exact(data, p, t, q, exact)
+            out[fam] = {"mean_gap": g["mean_gap"], "feasible": g["feasible"]}
+        return out
+
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(args.lr))
+    train = jax.jit(make_imitation(net, tx, trajectories, args.batch, args.value_coef), static_argnums=3)
+    params, opt_state = init.params, tx.init(init.params)
+    key = jax.random.PRNGKey(args.seed)
+    curve = [{"step": 0, "seconds": 0.0, "validation": validation(params)}]
+    rows, t0 = [], time.perf_counter()
+    best = (np.mean([v["mean_gap"] for v in curve[0]["validation"].values()]), 0, params)
+    print(f"step 0: validation {curve[-1]['validation']}", flush=True)
+    for done in range(args.eval_every, args.steps + 1, args.eval_every):
+        key, k = jax.random.split(key)
+        params, opt_state, m = train(params, opt_state, k, args.eval_every)
+        m = {name: np.asarray(v) for name, v in m.items()}
+        rows += [{"step": done - args.eval_every + i + 1, **{n: float(m[n][i]) for n in METRICS}}
+                 for i in range(args.eval_every)]
+        v = validation(params)
+        seconds = time.perf_counter() - t0
+        curve.append({"step": done, "seconds": seconds, "validation": v})
+        gap = float(np.mean([x["mean_gap"] for x in v.values()]))
+        if gap < best[0]:
+            best = (gap, done, params)
+        rate = done / seconds
+        print(f"step {done}/{args.steps} | {rate:.1f} steps/s | cross-entropy {m['cross_entropy'][-1]:.4f} | "
+              f"accuracy {m['accuracy'][-1]:.3f} | validation " + ", ".join(
+                  f"{f} {100 * x['mean_gap']:.2f} %" for f, x in v.items()) +
+              f" | ETA {(args.steps - done) / rate / 60:.1f} min", flush=True)
+    with open(os.path.join(args.out, "metrics.csv"), "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=["step", *METRICS])
+        w.writeheader()
+        w.writerows(rows)
+    extra = {"imitation": {**vars(args), "best_step": best[1], "init": args.init or "shipped",
+                           "train_scenarios": sizes}}
+    export_policy(os.path.join(args.out, "params.msgpack"), cfg, best[2], extra)
+    doc = {"command": "python experiments/imitation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "config": vars(args), "train_scenarios": sizes, "best_step": best[1], "curve": curve,
+           "seconds": time.perf_counter() - t0}
+    with open(os.path.join(RESULTS, f"{args.name}.json"), "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=2)
+    plot(doc, os.path.join(RESULTS, f"{args.name}.png"))
+    print(f"best validation step {best[1]} (mean gap {100 * best[0]:.2f} %); wrote {args.out}/params.msgpack")
+    return 0
+
+
+def plot(doc: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    steps = [c["step"] for c in doc["curve"]]
+    for fam in doc["curve"][0]["validation"]:
+        ax.plot(steps, [100 * c["validation"][fam]["mean_gap"] for c in doc["curve"]], marker="o", label=fam)
+    ax.set_xlabel("imitation steps (0: the shipped GSPPO policy)")
+    ax.set_ylabel("validation greedy gap (%)")
+    ax.set_title("Cloning exact plans from the RL policy")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=120)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""Imitation of exact plans: the expert's trajectories replay its plans, bad plans are refused, and a few
+gradient steps make the policy take the expert's actions."""
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from wta_jax.agents.imitation import expert_actions, expert_trajectories, imitation_loss, make_imitation
+from wta_jax.model import cost_set
+from wta_jax.plan import load_policy
+from wta_jax.solvers import solve
+
+
+@pytest.fixture(scope="module")
+def expert(zug_env):
+    p, data = zug_env
+    policy = load_policy(None)
+    env = policy.config.policy_env(p, data)
+    res = solve("exact", p, data)
+    assert res.found.all()
+    actions = expert_actions(res.target, res.path, env.L)
+    return p, data, policy, env, res, actions
+
+
+def test_expert_actions_encode_the_plan():
+    target = np.array([[-1, 0, 2]])
+    path = np.array([[3, 1, 0]])
+    np.testing.assert_array_equal(expert_actions(target, path, num_paths=4), [[0, 2, 9]])
+
+
+def test_trajectories_replay_the_exact_plans(expert):
+    p, data, policy, env, res, actions = expert
+    s, n = actions.shape
+    traj = expert_trajectories(env, jnp.arange(s), jnp.asarray(actions))
+    chex.assert_shape(traj.action, (n, s))
+    chex.assert_shape(traj.obs.action_mask, (n, s, 1 + env.K * env.L))
+    chex.assert_shape(traj.final_J, (s,))
+    # Step 0 observes the reset state, and the environment's own decoding of the actions builds the solved plan.
+    states = jax.vmap(env.reset_state)(jnp.arange(s))
+    np.testing.assert_allclose(np.asarray(traj.obs.J_now[0]), np.asarray(states.J), rtol=1e-6)
+    states = jax.jit(lambda st, a: jax.lax.scan(lambda x, at: (jax.vmap(env.step_state)(x, at)[0], None), st, a)[0])(
+        states, jnp.asarray(actions.T))
+    np.testing.assert_array_equal(np.asarray(states.target), res.target)
+    np.testing.assert_array_equal(np.asarray(states.path)[res.target >= 0], res.path[res.target >= 0])
+    np.testing.assert_allclose(np.asarray(traj.final_J), np.asarray(states.J), rtol=1e-6)
+    fig = cost_set(data.scen, data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
+    np.testing.assert_allclose(np.asarray(fig.J), res.optimum, rtol=1e-5)
+
+
+def test_an_illegal_expert_action_is_refused(expert):
+    p, data, policy, env, res, actions = expert
+    bad = actions.copy()
+    bad[0, 0] = 1 + env.K * env.L  # one past the last action
+    with pytest.raises(ValueError, match="illegal"):
+        expert_trajectories(env, jnp.arange(bad.shape[0]), jnp.asarray(bad))
+
+
+def test_a_few_steps_of_imitation_take_the_experts_actions(expert):
+    p, data, policy, env, res, actions = expert
+    traj = expert_trajectories(env, jnp.arange(actions.shape[0]), jnp.asarray(actions))
+    net = policy.network
+    tx = optax.adam(3e-3)
+    train = jax.jit(make_imitation(net, tx, [traj, traj], batch=2), static_argnums=3)
+    params, opt = policy.params, tx.init(policy.params)
+    before = imitation_loss(net, params, traj)
+    params, opt, metrics = train(params, opt, jax.random.PRNGKey(0), 60)
+    after = imitation_loss(net, params, traj)
+    chex.assert_shape(metrics["loss"], (60,))
+    assert float(after[1][0]) < 0.5 * float(before[1][0])  # cross-entropy
+    # The expert's action is the greedy one at 11 of the 12 steps (7 before; lr 3e-3, 60 steps, this seed).
+    assert float(before[1][2]) < 0.6 and float(after[1][2]) > 0.9
+    # The same key gives the same parameters.
+    again = train(policy.params, tx.init(policy.params), jax.random.PRNGKey(0), 60)[0]
+    chex.assert_trees_all_equal(params, again)

@@ -1,0 +1,126 @@
+"""Imitation of exact plans: the policy's network learns the exact solver's action at every step of its plans
+(behaviour cloning), as one jitted scan over gradient steps.
+
+The exact solver (:mod:`wta_jax.solvers.exact`) plans every scenario of up to 12 units; replayed in the
+environment's unit order, an optimal plan is a trajectory of ``N`` observations and the actions that build it.
+Cloning those trajectories turns the RL policy's near-optimal plans into nearer ones for the sizes the solver
+reaches (and, through the size-independent network, for the others), and is cheap: ``N x S`` supervised rows.
+
+One gradient step, for each family's trajectories ``[N, S_f, ...]``: a minibatch of ``batch`` scenarios, the
+network run along each trajectory (embeddings of all steps at once, the EHR scanned over the steps, heads at
+once, as in GSPPO's loss), and the loss
+
+    cross-entropy of the expert's action under the masked policy  +  value_coef * (value - (J_now - J*))^2
+
+(the critic predicts the return to go, ``J_now - J_final``; along an optimal plan ``J_final = J*``), summed over
+the families. Optimal plans are not unique, so the cross-entropy stays well above 0 even when the policy's
+greedy plans are optimal.
+
+Example:
+    >>> actions = expert_actions(target, path, env.L)                     # doctest: +SKIP
+    >>> traj = expert_trajectories(env, jnp.arange(S), actions)           # doctest: +SKIP
+    >>> train = make_imitation(net, optax.adam(3e-4), [traj], batch=256)  # doctest: +SKIP
+    >>> params, opt_state, metrics = jax.jit(train, static_argnums=3)(params, opt_state, key, 500)  # doctest: +SKIP
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Sequence
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from wta_jax.agents.replay import masked_log_softmax
+from wta_jax.env import AssignmentEnv, Observation
+
+METRICS = ("loss", "cross_entropy", "value_loss", "accuracy")
+
+
+class Trajectories(NamedTuple):
+    """Expert trajectories of ``S`` scenarios, time-major: ``obs [N, S, ...]``, ``action [N, S]``,
+    ``final_J [S]`` (the environment's ``J`` of the finished plan: ``J*`` where the plan is optimal)."""
+
+    obs: Observation
+    action: chex.Array
+    final_J: chex.Array
+
+
+def expert_actions(target: np.ndarray, path: np.ndarray, num_paths: int) -> np.ndarray:
+    """The environment's actions ``[S, N]`` of plans ``target, path [S, N]``: 0 for the reserve (target -1),
+    ``1 + target * L + path`` otherwise."""
+    target, path = np.asarray(target), np.asarray(path)
+    return np.where(target >= 0, 1 + target * num_paths + path, 0).astype(np.int32)
+
+
+def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Array) -> Trajectories:
+    """Replay ``actions [S, N]`` in scenarios ``index [S]``; raises ``ValueError`` if any action is out of range
+    or illegal where it is taken (the environment would take the reserve instead, and a plan that does not fit
+    the scenarios would teach wrong actions silently)."""
+
+    def one(i, a):
+        def body(s, ai):
+            obs = env.observe(s)
+            s2, _, _, _ = env.step_state(s, ai)
+            return s2, obs
+
+        final, obs = jax.lax.scan(body, env.reset_state(i), a)
+        return obs, final.J
+
+    obs, final_J = jax.jit(jax.vmap(one))(jnp.asarray(index), jnp.asarray(actions))
+    obs = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), obs)
+    action = jnp.asarray(actions).T
+    n_actions = obs.action_mask.shape[-1]
+    in_range = (action >= 0) & (action < n_actions)
+    legal = in_range & jnp.take_along_axis(obs.action_mask, jnp.clip(action, 0, n_actions - 1)[..., None], -1)[..., 0]
+    if not bool(legal.all()):
+        n_bad = int((~legal).sum())
+        raise ValueError(f"{n_bad} expert actions are illegal in the environment where they are taken; the plans "
+                         f"do not belong to these scenarios")
+    return Trajectories(obs=obs, action=action, final_J=final_J)
+
+
+def imitation_loss(net, params, traj: Trajectories, value_coef: float = 0.5):
+    """``(loss, (cross_entropy, value_loss, accuracy))`` of ``net`` along trajectories ``[N, B, ...]``."""
+    obs, action = traj.obs, traj.action
+    n, b = action.shape
+    emb = net.apply(params, obs, method=net.embed)
+    reset = jnp.zeros((n, b), bool).at[0].set(True)
+    _, ctx = jax.lax.scan(lambda h, xs: net.apply(params, h, *xs, method=net.memory),
+                          net.initial_carry(b), (emb.x, reset))
+    logits, value = net.apply(params, emb, ctx, obs, method=net.head)
+    logp = masked_log_softmax(logits, obs.action_mask)
+    ce = -jnp.take_along_axis(logp, action[..., None], -1)[..., 0].mean()
+    v_loss = jnp.mean((value - (obs.J_now - traj.final_J[None])) ** 2)
+    accuracy = (jnp.argmax(logits, -1) == action).mean()
+    return ce + value_coef * v_loss, (ce, v_loss, accuracy)
+
+
+def make_imitation(net, tx: optax.GradientTransformation, data: Sequence[Trajectories], batch: int = 256,
+                   value_coef: float = 0.5) -> Callable:
+    """``train(params, opt_state, key, steps) -> (params, opt_state, metrics)``, ``metrics[name] [steps]``
+    (:data:`METRICS`): ``steps`` gradient steps in one ``lax.scan`` (jit it with ``steps`` static), each on a
+    minibatch of ``min(batch, S_f)`` scenarios drawn without replacement from every family ``f`` of ``data``."""
+
+    def loss(params, key):
+        total, parts = 0.0, jnp.zeros(3)
+        for f, traj in enumerate(data):  # families differ in shape: a static loop
+            s = traj.action.shape[1]
+            pick = jax.random.choice(jax.random.fold_in(key, f), s, (min(batch, s),), replace=False)
+            mb = jax.tree_util.tree_map(lambda x: x[:, pick] if x.ndim > 1 else x[pick], traj)
+            l_f, aux = imitation_loss(net, params, mb, value_coef)
+            total, parts = total + l_f, parts + jnp.stack(aux) / len(data)
+        return total, parts
+
+    def train(params, opt_state, key, steps: int):
+        def step(carry, k):
+            params, opt_state = carry
+            (l, parts), grads = jax.value_and_grad(loss, has_aux=True)(params, k)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), jnp.concatenate([l[None], parts])
+
+        (params, opt_state), rows = jax.lax.scan(step, (params, opt_state), jax.random.split(key, steps))
+        return params, opt_state, {name: rows[:, i] for i, name in enumerate(METRICS)}
+
+    return train
