@@ -127,6 +127,8 @@ class TrainCommand:
     resume: bool = _f(False, "continue from the last checkpoint in --out")
     chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
     distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
+    init: str | None = _f(None, "start from these exported parameters (a params.msgpack of the same algorithm and "
+                                "network, e.g. experiments/imitation.py's); the optimiser starts afresh")
     optima: str = _f("auto", "exact optima of the training scenarios, for the normalised_reward column of "
                              "metrics.csv: auto (solved once where the exact solver handles the set, cached "
                              "beside it as <set>.optima.npz), off (the column holds NaN)", ["auto", "off"])
@@ -221,8 +223,14 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     J_opt = training_optima(set_paths) if cfg.optima == "auto" else None
     record["optima"] = "exact, per training scenario" if J_opt is not None else "none"
     env_data = make_env_data(scenarios_from_set(data), params, J_opt)
+    init_params = None
+    if cfg.init:
+        from wta_jax.plan import load_policy
+
+        init_params = load_policy(cfg.init).params
+        record["init"] = os.path.abspath(cfg.init)
     summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
-                        resume=cfg.resume, record=record)
+                        resume=cfg.resume, record=record, init_params=init_params)
     print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "
           f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
     return 0

@@ -172,6 +172,19 @@ def restore_checkpoint(folder: str, step: int, like):
 
 
 # --------------------------------------------------------------------------------------------- the run
+def with_params(current, new, seeds: int):
+    """``new`` (one set of parameters) in the place of ``current`` (``[seeds, ...]``), after checking that it is
+    the same network: the same tree and leaf shapes."""
+    one = jax.tree_util.tree_map(lambda x: x[0], current)
+    if jax.tree_util.tree_structure(one) != jax.tree_util.tree_structure(new):
+        raise ValueError("--init: the parameters are of another network than this config's (their layers differ)")
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(new)):
+        if np.shape(a) != np.shape(b):
+            raise ValueError(f"--init: the parameters are of another network than this config's (a layer of shape "
+                             f"{np.shape(b)} where this config has {np.shape(a)}; check --hidden)")
+    return jax.tree_util.tree_map(lambda a, b: jnp.broadcast_to(jnp.asarray(b, a.dtype), a.shape), current, new)
+
+
 def _rows(metrics: dict, seeds: int, columns: tuple[str, ...]) -> list[dict]:
     m = {k: np.asarray(v) for k, v in metrics.items()}  # [seeds, chunk]
     out = []
@@ -199,10 +212,12 @@ def _read_csv(path: str) -> list[dict]:
 
 def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, seeds: int = 1, seed: int = 0,
               chunk: int = 10, resume: bool = False, record: dict | None = None, stream=sys.stderr,
-              max_chunks: int | None = None) -> dict:
+              max_chunks: int | None = None, init_params=None) -> dict:
     """Train, checkpoint every ``chunk`` updates, and leave the run's files in ``out``. Returns a summary.
 
     ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
+    ``init_params``: the exported parameters every seed starts from (the same network; the optimiser's state
+    does not depend on the parameters' values, so it starts afresh as with a new network).
     """
     n_units = data.scen.unit_type.shape[1]
     cfg, chunk = resolve_updates(cfg, n_units, max(1, min(chunk, cfg.updates)))
@@ -217,6 +232,8 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     config_path = os.path.join(out, "config.json")
     rows: list[dict] = []
     runner = trainer.init()
+    if init_params is not None:
+        runner = runner.replace(params=with_params(runner.params, init_params, seeds))
     done_updates = 0
     if resume:
         step = latest_checkpoint(ckpt)
