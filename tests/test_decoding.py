@@ -152,7 +152,7 @@ def test_rounds_stop_before_the_time_runs_out(monkeypatch):
 def test_time_limited_drawing_is_never_worse_than_one_round(zug_env, policy):
     p, data = zug_env
     key = jax.random.PRNGKey(5)
-    for kw in (dict(samples=4), dict(starts=3, samples=2)):
+    for kw in (dict(starts=4, samples=4),):  # the multi-start test's sizes: its programs are compiled
         t1, q1 = plan_set(policy, p, data, key=key, **kw)
         t, q = plan_set(policy, p, data, key=key, sample_seconds=0.05, **kw)
         j1, f1 = _figures(p, data, t1, q1)

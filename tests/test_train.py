@@ -1,7 +1,6 @@
 """GSPPO training: learning, NPE, EHR resets, masks, resume, export, variants, sharding."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import subprocess
@@ -180,23 +179,36 @@ def test_resume_equals_uninterrupted(small, tmp_path):
     assert open(os.path.join(a, "learning_curve.png"), "rb").read(4) == b"\x89PNG"
 
 
-def test_training_starts_from_given_parameters(small, tmp_path):
-    from wta_jax.training.driver import with_params
+def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
+    from wta_jax.training import driver
 
     p, data = small
-    cfg = TrainConfig(updates=2, **TINY)
+    cfg = TrainConfig(updates=4, **TINY)  # test_resume_equals_uninterrupted's config: its programs are cached
     start, _, _ = _params(cfg, jax.random.PRNGKey(77), data, p)  # not what seed 0 would draw
-    # With nothing to move them (learning rate 0, NPE off), two seeds started from them end where they began.
-    still = dataclasses.replace(cfg, lr_start=0.0, lr_end=0.0, npe_encoder=0.0, npe_policy=0.0, npe_value=0.0)
-    train_run(still, p, data, str(tmp_path / "b"), seeds=2, chunk=2, stream=open(os.devnull, "w"),
-              init_params=start)
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def first_chunk(self, runner):  # what the first chunk would train from, then stop
+        seen.append(runner.params)
+        raise Stop
+
+    monkeypatch.setattr(driver.Trainer, "run_chunk", first_chunk)
+    with pytest.raises(Stop):
+        train_run(cfg, p, data, str(tmp_path / "b"), chunk=2, stream=open(os.devnull, "w"), init_params=start)
+    chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[0], seen[0]), start)
+    with pytest.raises(Stop):
+        train_run(cfg, p, data, str(tmp_path / "c"), chunk=2, stream=open(os.devnull, "w"))
+    fresh = jax.tree_util.tree_map(lambda x: x[0], seen[1])  # without --init: the config's own new network
+    assert not all(np.allclose(a, b) for a, b in zip(jax.tree_util.tree_leaves(fresh), jax.tree_util.tree_leaves(start)))
+    # Two seeds get the same start; another network is refused.
+    two = jax.tree_util.tree_map(lambda x: jnp.stack([x, 2 * x]), start)
     for s in range(2):
-        chex.assert_trees_all_equal(load_policy(str(tmp_path / "b" / f"params_seed{s}.msgpack")).params, start)
-    wider, _, _ = _params(dataclasses.replace(cfg, hidden=2 * cfg.hidden), jax.random.PRNGKey(0), data, p)
-    two = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), start)
-    chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[1], with_params(two, start, 2)), start)
+        chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[s], driver.with_params(two, start, 2)), start)
+    wider = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x], -1), start)
     with pytest.raises(ValueError, match="another network"):
-        with_params(two, wider, 2)
+        driver.with_params(two, wider, 2)
 
 
 def test_resume_without_checkpoint_is_a_clear_error(small, tmp_path):
