@@ -15,6 +15,7 @@ import pytest
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
+from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
 from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set, sample_action
 from wta_jax.training.driver import Trainer, resolve_updates, train_run
@@ -107,9 +108,7 @@ def test_sequence_pass_equals_step_by_step(small):
         h, lg, v = net.apply(params, h, jax.tree_util.tree_map(lambda x: x[t], seq), resets[t])
         want_l.append(lg)
         want_v.append(v)
-    emb = net.apply(params, seq, method=net.embed)
-    _, ctx = jax.lax.scan(lambda hh, xs: net.apply(params, hh, *xs, method=net.memory), h0, (emb.x, resets))
-    logits, value = net.apply(params, emb, ctx, seq, method=net.head)
+    logits, value = sequence_pass(net, params, h0, seq, resets)  # the pass GSPPO's loss and imitation use
     np.testing.assert_allclose(np.asarray(logits), np.asarray(jnp.stack(want_l)), rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(np.asarray(value), np.asarray(jnp.stack(want_v)), rtol=1e-4, atol=1e-4)
 
@@ -205,10 +204,10 @@ def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
     # Two seeds get the same start; another network is refused.
     two = jax.tree_util.tree_map(lambda x: jnp.stack([x, 2 * x]), start)
     for s in range(2):
-        chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[s], driver.with_params(two, start, 2)), start)
+        chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[s], driver.with_params(two, start)), start)
     wider = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x], -1), start)
     with pytest.raises(ValueError, match="another network"):
-        driver.with_params(two, wider, 2)
+        driver.with_params(two, wider)
 
 
 def test_resume_without_checkpoint_is_a_clear_error(small, tmp_path):

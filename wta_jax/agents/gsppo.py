@@ -31,6 +31,7 @@ from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation, mean_where, normalised_reward
 from wta_jax.agents.diagnostics import COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics
+from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
 from wta_jax.training.config import TrainConfig
@@ -136,13 +137,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state."""
 
         # Only the GRU is sequential: embeddings and heads run on all seq_len x B steps at once.
-        emb = net.apply(params, seq.obs, method=net.embed)
-
-        def step(h, xs):
-            return net.apply(params, h, *xs, method=net.memory)
-
-        _, ctx = jax.lax.scan(step, seq.h[0], (emb.x, seq.reset))
-        logits, value = net.apply(params, emb, ctx, seq.obs, method=net.head)
+        logits, value = sequence_pass(net, params, seq.h[0], seq.obs, seq.reset)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, seq.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - seq.log_prob)

@@ -7,8 +7,7 @@ Cloning those trajectories turns the RL policy's near-optimal plans into nearer 
 reaches (and, through the size-independent network, for the others), and is cheap: ``N x S`` supervised rows.
 
 One gradient step, for each family's trajectories ``[N, S_f, ...]``: a minibatch of ``batch`` scenarios, the
-network run along each trajectory (embeddings of all steps at once, the EHR scanned over the steps, heads at
-once, as in GSPPO's loss), and the loss
+network run along each trajectory (:func:`~wta_jax.agents.networks.sequence_pass`, as in GSPPO's loss), and the loss
 
     cross-entropy of the expert's action under the masked policy  +  value_coef * (value - (J_now - J*))^2
 
@@ -32,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.replay import masked_log_softmax
 from wta_jax.env import AssignmentEnv, Observation
 
@@ -85,11 +85,8 @@ def imitation_loss(net, params, traj: Trajectories, value_coef: float = 0.5):
     """``(loss, (cross_entropy, value_loss, accuracy))`` of ``net`` along trajectories ``[N, B, ...]``."""
     obs, action = traj.obs, traj.action
     n, b = action.shape
-    emb = net.apply(params, obs, method=net.embed)
     reset = jnp.zeros((n, b), bool).at[0].set(True)
-    _, ctx = jax.lax.scan(lambda h, xs: net.apply(params, h, *xs, method=net.memory),
-                          net.initial_carry(b), (emb.x, reset))
-    logits, value = net.apply(params, emb, ctx, obs, method=net.head)
+    logits, value = sequence_pass(net, params, net.initial_carry(b), obs, reset)
     logp = masked_log_softmax(logits, obs.action_mask)
     ce = -jnp.take_along_axis(logp, action[..., None], -1)[..., 0].mean()
     v_loss = jnp.mean((value - (obs.J_now - traj.final_J[None])) ** 2)

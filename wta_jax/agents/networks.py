@@ -162,6 +162,16 @@ class ActorCritic(nn.Module):
         return logits, obs.J_now - final_J
 
 
+def sequence_pass(net: "ActorCritic", params, h0: chex.Array, obs: Observation, reset: chex.Array
+                  ) -> tuple[chex.Array, chex.Array]:
+    """``(logits [T, B, 1 + K L], value [T, B])`` of ``net`` along sequences ``obs [T, B, ...]`` from the carries
+    ``h0 [B, H]``, ``reset [T, B]`` marking episode starts: embeddings and heads of all steps at once, only the
+    EHR scanned over time -- the same as applying the network one step at a time (tested)."""
+    emb = net.apply(params, obs, method=net.embed)
+    _, ctx = jax.lax.scan(lambda h, xs: net.apply(params, h, *xs, method=net.memory), h0, (emb.x, reset))
+    return net.apply(params, emb, ctx, obs, method=net.head)
+
+
 class Policy(nn.Module):
     """The shared option scorer and the reserve scorer.
 

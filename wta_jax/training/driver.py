@@ -172,7 +172,7 @@ def restore_checkpoint(folder: str, step: int, like):
 
 
 # --------------------------------------------------------------------------------------------- the run
-def with_params(current, new, seeds: int):
+def with_params(current, new):
     """``new`` (one set of parameters) in the place of ``current`` (``[seeds, ...]``), after checking that it is
     the same network: the same tree and leaf shapes."""
     one = jax.tree_util.tree_map(lambda x: x[0], current)
@@ -233,7 +233,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     rows: list[dict] = []
     runner = trainer.init()
     if init_params is not None:
-        runner = runner.replace(params=with_params(runner.params, init_params, seeds))
+        runner = runner.replace(params=with_params(runner.params, init_params))
     done_updates = 0
     if resume:
         step = latest_checkpoint(ckpt)
