@@ -48,15 +48,22 @@ def held_out_set(family: str, where: str, count: int, seed: int = 999, folder: s
     return make_set(None if where == "helsinki" else SECOND_MAP, family, count, seed, out)
 
 
-def load(set_path):
+def load_data(set_path):
+    """``(params, EnvData)`` of a set file."""
     from wta_jax.env import make_env_data
     from wta_jax.io import load_set, set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.solvers import solve
 
     d = load_set(set_path)
     p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
+    return p, make_env_data(scenarios_from_set(d), p)
+
+
+def load(set_path):
+    """``(params, EnvData, exact SolveResult)`` of a set file."""
+    from wta_jax.solvers import solve
+
+    p, data = load_data(set_path)
     return p, data, solve("exact", p, data)
 
 

@@ -6,7 +6,7 @@ training sets of s1-s3, from the shipped GSPPO policy, with the validation greed
 
 Trains :mod:`wta_jax.agents.imitation` on the exact plans of the 1,000-scenario Helsinki training sets
 (``experiments/results/sets/train_<family>_1000_0.npz``, the sets the RL policies trained on; the plans are
-solved once and cached in ``--out``), evaluating greedy plans on validation sets (Helsinki, seed 555, 256
+solved once and cached beside each set, ``<set>.optima.npz``), evaluating greedy plans on validation sets (Helsinki, seed 555, 256
 scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports the parameters of the
 step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's config, so ``wta plan
 --params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and ``<name>.png``.
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import json
 import os
 import sys
@@ -27,36 +26,20 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from evaluate_policy import load, make_set  # noqa: E402
+from evaluate_policy import load, load_data, make_set  # noqa: E402
 
 RESULTS = os.path.join(HERE, "results")
 
 
-def expert_plans(set_path: str, folder: str):
-    """The exact plans of a set: ``(p, data, target, path, found)``, solved once and cached in ``folder``
-    (keyed by the set file's SHA-256)."""
-    import numpy as np
+def expert_plans(set_path: str):
+    """``(p, data, target, path, found)``: a set and its exact plans (:func:`wta_jax.solvers.set_plans`, solved
+    once and cached beside the set)."""
+    from wta_jax.solvers import set_plans
 
-    from wta_jax.env import make_env_data
-    from wta_jax.io import load_set, set_params
-    from wta_jax.model import scenarios_from_set
-    from wta_jax.solvers import solve
-
-    d = load_set(set_path)
-    p = set_params(d)
-    data = make_env_data(scenarios_from_set(d), p)
-    with open(set_path, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).hexdigest()  # a set rewritten under the same name is solved anew
-    cache = os.path.join(folder, "plans_" + os.path.basename(set_path))
-    if os.path.exists(cache):
-        z = np.load(cache)
-        if str(z["sha256"]) == digest:
-            return p, data, z["target"], z["path"], z["found"]
-    res = solve("exact", p, data, progress=f"exact {os.path.basename(set_path)}")
-    tmp = cache + ".tmp.npz"
-    np.savez(tmp, target=res.target, path=res.path, found=res.found, sha256=digest)
-    os.replace(tmp, cache)
-    return p, data, res.target, res.path, res.found
+    plans = set_plans(set_path)
+    if plans is None:
+        raise SystemExit(f"{set_path} is beyond the exact solver: no plans to imitate")
+    return (*load_data(set_path), plans["target"], plans["path"], plans["found"])
 
 
 def main(argv=None) -> int:
@@ -97,7 +80,7 @@ def main(argv=None) -> int:
         paths += [path for f, path in extra_sets if f == fam]
         parts = []
         for path in paths:  # a family's sets share its sizes; their trajectories are concatenated
-            p, data, target, plan_path, found = expert_plans(path, args.out)
+            p, data, target, plan_path, found = expert_plans(path)
             env = cfg.policy_env(p, data)
             index = np.flatnonzero(found)
             actions = expert_actions(target[index], plan_path[index], env.L)

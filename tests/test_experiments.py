@@ -189,6 +189,22 @@ def test_normalised_reward_and_cached_optima(tmp_path, set_path):
     stamp = cache.stat().st_mtime_ns
     np.testing.assert_array_equal(set_optima(path, progress=False), J_opt)  # read back, not solved
     assert cache.stat().st_mtime_ns == stamp
+    # The plans come from the same cache (solved once): the exact solver's, read back without solving.
+    from wta_jax.solvers import set_plans
+
+    plans = set_plans(path, progress=False)
+    assert cache.stat().st_mtime_ns == stamp
+    np.testing.assert_array_equal(plans["target"], exact.target)
+    np.testing.assert_array_equal(plans["path"], exact.path)
+    np.testing.assert_array_equal(plans["found"], exact.found)
+    np.testing.assert_array_equal(plans["J_opt"], J_opt)
+    # A cache with the optima only (as earlier versions wrote) still serves set_optima; set_plans solves anew.
+    np.savez(str(cache), J_opt=J_opt, set_sha256=np.load(str(cache))["set_sha256"])
+    stamp = cache.stat().st_mtime_ns
+    np.testing.assert_array_equal(set_optima(path, progress=False), J_opt)
+    assert cache.stat().st_mtime_ns == stamp
+    np.testing.assert_array_equal(set_plans(path, progress=False)["target"], exact.target)
+    assert "target" in np.load(str(cache)).files
     idx = jnp.arange(data.num_scenarios)
     r = np.asarray(normalised_reward(data, idx, jnp.asarray(J_opt)))
     np.testing.assert_allclose(r[np.isfinite(J_opt)], 0.0, atol=1e-6)

@@ -102,14 +102,48 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
     return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
 
 
-def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
-    """The exact optimum ``J* [S]`` of every scenario of the set file ``set_path`` (NaN where none is feasible),
-    or ``None`` where the set is beyond the exact solver (more than ``MAX_UNITS`` units).
+def _sha256(path: str) -> str:
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _cache_path(set_path: str) -> str:
+    import os
+
+    return os.path.splitext(set_path)[0] + ".optima.npz"
+
+
+def _exact_cache(set_path: str, digest: str, keys: tuple[str, ...]) -> dict | None:
+    """The arrays ``keys`` of the set's ``<set>.optima.npz`` where it belongs to this set file (``digest``) and
+    holds them all; else ``None``."""
+    import os
+
+    cache = _cache_path(set_path)
+    if not os.path.exists(cache):
+        return None
+    try:
+        with np.load(cache, allow_pickle=False) as z:
+            if str(z["set_sha256"]) == digest and all(k in z.files for k in keys):
+                return {k: z[k] for k in keys}
+    except (OSError, ValueError, KeyError):
+        pass  # unreadable or foreign: solve anew and overwrite
+    return None
+
+
+def set_plans(set_path: str, progress: bool = True) -> dict | None:
+    """The exact solver's plans of every scenario of the set file ``set_path``: ``target``, ``path [S, N]``,
+    ``found [S]`` and ``J_opt [S]`` (NaN where no plan is feasible), or ``None`` where the set is beyond the
+    exact solver (more than ``MAX_UNITS`` units).
 
     Computed once and cached beside the set as ``<set>.optima.npz``, keyed by the set file's SHA-256 (a set
     rewritten under the same name is solved anew); the cache is written to a temporary file, then renamed.
     """
-    import hashlib
+    return _set_plans(set_path, _sha256(set_path), progress)
+
+
+def _set_plans(set_path: str, digest: str, progress: bool) -> dict | None:
     import io as _io
     import os
 
@@ -117,16 +151,9 @@ def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
     from wta_jax.io import atomic_write_bytes, load_set, set_params
     from wta_jax.model import scenarios_from_set
 
-    with open(set_path, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).hexdigest()
-    cache = os.path.splitext(set_path)[0] + ".optima.npz"
-    if os.path.exists(cache):
-        try:
-            with np.load(cache, allow_pickle=False) as z:
-                if str(z["set_sha256"]) == digest:
-                    return z["J_opt"].astype(np.float32)
-        except (OSError, ValueError, KeyError):
-            pass  # unreadable or foreign: solve anew and overwrite
+    cached = _exact_cache(set_path, digest, ("target", "path", "found", "J_opt"))
+    if cached is not None:
+        return {**cached, "J_opt": cached["J_opt"].astype(np.float32)}
     d = load_set(set_path)
     p = set_params(d)
     try:
@@ -134,8 +161,21 @@ def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
                     progress=f"exact optima of {os.path.basename(set_path)}" if progress else None)
     except TooLargeError:
         return None
-    J_opt = np.where(res.found, res.optimum, np.nan).astype(np.float32)
+    plans = {"target": res.target, "path": res.path, "found": res.found,
+             "J_opt": np.where(res.found, res.optimum, np.nan).astype(np.float32)}
     buf = _io.BytesIO()
-    np.savez(buf, J_opt=J_opt, set_sha256=np.asarray(digest))
-    atomic_write_bytes(cache, buf.getvalue())
-    return J_opt
+    np.savez(buf, **plans, set_sha256=np.asarray(digest))
+    atomic_write_bytes(_cache_path(set_path), buf.getvalue())
+    return plans
+
+
+def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
+    """The exact optimum ``J* [S]`` of every scenario of the set file ``set_path`` (NaN where none is feasible),
+    or ``None`` where the set is beyond the exact solver: :func:`set_plans`'s ``J_opt``, from the same cache (a
+    cache holding the optima only, as earlier versions wrote, is read as it is)."""
+    digest = _sha256(set_path)
+    cached = _exact_cache(set_path, digest, ("J_opt",))
+    if cached is not None:
+        return cached["J_opt"].astype(np.float32)
+    plans = _set_plans(set_path, digest, progress)
+    return None if plans is None else plans["J_opt"]
