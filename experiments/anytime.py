@@ -89,25 +89,30 @@ def methods(budget: dict, exact_ok: bool):
 
 
 def run_family(family: str, count: int, seed: int, budget: dict, folder: str, tag: str = "",
-               reference_factor: int = 100) -> dict:
+               reference_factor: int = 100, params: str | None = None) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
     from experiments.evaluate_policy import held_out_set
     from wta_jax.env import make_env_data
-    from wta_jax.io import atomic_write_text, load_set, set_params
+    from wta_jax.io import atomic_write_text, file_sha256, load_set, set_params
     from wta_jax.model import cost_set, scenarios_from_set
-    from wta_jax.plan import load_policy
+    from wta_jax.plan import DEFAULT_POLICY, load_policy
     from wta_jax.solvers.exact import MAX_UNITS
 
     path = os.path.join(RESULTS, f"anytime_{family}{tag}.json")
     doc = json.load(open(path)) if os.path.exists(path) else {"family": family, "count": count, "rows": []}
     if doc.get("count") != count:
         doc = {"family": family, "count": count, "rows": []}
+    policy_file = params or DEFAULT_POLICY
+    digest = file_sha256(policy_file)
+    if doc.get("policy_sha256") != digest:  # rows of another policy are not this one's: planned anew
+        doc["rows"] = [r for r in doc["rows"] if not r["method"].startswith("policy")]
+    doc["policy"], doc["policy_sha256"] = os.path.relpath(policy_file, ROOT), digest
     d = load_set(held_out_set(family, "helsinki", count, seed, folder))
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
-    policy = load_policy()
+    policy = load_policy(policy_file)
     exact_ok = d["unit_type"].shape[1] <= MAX_UNITS
     plans = {}
     for name, label, x, fn in methods(budget, exact_ok):
@@ -220,6 +225,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", choices=["quick", "full", "large"], default="full",
                     help="full: every budget; large: fewer, for s4 and s5; quick: 16 s1 scenarios, a minute")
     ap.add_argument("--sets", default=os.path.join(RESULTS, "sets"), help="folder for the held-out sets")
+    ap.add_argument("--params", default=None, help="the policy (default: the shipped one); its rows are kept "
+                                                   "with its SHA-256 and planned anew for another")
     ap.add_argument("--reference-factor", type=int, default=100,
                     help="s4, s5: the reference is local search at this many times the largest budget (a multiple "
                          "of 10)")
@@ -233,7 +240,7 @@ def main(argv=None) -> int:
     summaries = []
     for fam in families:
         tag = "_quick" if args.budget == "quick" else ""
-        s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor)
+        s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor, args.params)
         draw(s, os.path.join(RESULTS, f"anytime_{fam}{tag}.png"))
         summaries.append(s)
     if args.budget != "quick":  # the report holds every family with results, not only this run's

@@ -52,6 +52,8 @@ def main(argv=None) -> int:
     ap.add_argument("--eval-every", type=int, default=100)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--lr-end", type=float, default=None,
+                    help="learning rate at the last step, cosine decay from --lr (default: constant --lr)")
     ap.add_argument("--value-coef", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(ROOT, "checkpoints", "imitation"))
@@ -100,7 +102,8 @@ def main(argv=None) -> int:
             out[fam] = {"mean_gap": g["mean_gap"], "feasible": g["feasible"]}
         return out
 
-    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(args.lr))
+    lr = args.lr if args.lr_end is None else optax.cosine_decay_schedule(args.lr, args.steps, args.lr_end / args.lr)
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
     train = jax.jit(make_imitation(net, tx, trajectories, args.batch, args.value_coef), static_argnums=3)
     params, opt_state = init.params, tx.init(init.params)
     key = jax.random.PRNGKey(args.seed)

@@ -1,8 +1,8 @@
 """Which policy serves every size: policies side by side on the held-out sets of several families and maps.
 
 For each policy file, each family and each held-out map (the bundled Helsinki map at seed 999, scenarios never
-trained on, and Zug, a map never trained on), plans greedily (cover guard) and with multi-start over 64 unit
-orders, and reports the feasible share and the quality: for s1-s3 the mean gap to the exact optimum; for s4 and
+trained on, and Zug, a map never trained on), plans greedily (with the cover guard, and without it: the policy's
+own feasibility) and with multi-start over 64 unit orders, and reports the feasible share and the quality: for s1-s3 the mean gap to the exact optimum; for s4 and
 s5 (beyond the exact solver) the mean ``J`` beside the myopic greedy heuristic's on the same scenarios and the
 share of scenarios where the policy's plan is better. 256 scenarios per set for s1-s3, 64 for s4-s5 (issue 12's
 held-out sets). Writes ``experiments/results/policy_sizes.json`` and ``policy_sizes.md``.
@@ -78,7 +78,8 @@ def main(argv=None) -> int:
                 exact = solve("exact", p, data)
             for name, path in policies.items():
                 pol = load_policy(path)
-                for label, kw in (("greedy", {}), (f"multi-start {args.starts}", {"starts": args.starts})):
+                for label, kw in (("greedy", {}), ("greedy, no guard", {"guard": False}),
+                                  (f"multi-start {args.starts}", {"starts": args.starts})):
                     plan_set(pol, p, data, key=jax.random.PRNGKey(0), **kw)  # compile
                     t0 = time.perf_counter()
                     t, q = plan_set(pol, p, data, key=jax.random.PRNGKey(0), **kw)

@@ -9,6 +9,7 @@ import numpy as np
 import optax
 import pytest
 
+from wta_jax.env import AssignmentEnv
 from wta_jax.agents.imitation import expert_actions, expert_trajectories, imitation_loss, make_imitation
 from wta_jax.model import cost_set
 from wta_jax.plan import load_policy
@@ -76,3 +77,35 @@ def test_a_few_steps_of_imitation_take_the_experts_actions(expert):
     # The same key gives the same parameters.
     again = train(policy.params, tx.init(policy.params), jax.random.PRNGKey(0), 60)[0]
     chex.assert_trees_all_equal(params, again)
+
+
+def test_training_plans_pad_the_exact_plans_of_mixed_sets(zug_ctx, zug_set, params, tmp_path):
+    from preprocessing.scenarios import generate_set, write_set
+    from wta_jax.agents.imitation import check_expert_actions, replay_plans
+    from wta_jax.commands import training_data, training_plans
+    from wta_jax.env import make_env_data
+    from wta_jax.io import set_params
+    from wta_jax.model import scenarios_from_set
+    from wta_jax.solvers import set_plans
+
+    larger = generate_set(zug_ctx, "s1", 2, 8, params, units=5, targets=4, paths=7, progress=False)
+    paths = [str(tmp_path / "a.npz"), str(tmp_path / "b.npz")]
+    write_set(paths[0], zug_set)
+    write_set(paths[1], larger)
+    p = set_params(zug_set)
+    scen = scenarios_from_set(training_data([zug_set, larger]))
+    actions = training_plans(paths, 5, 7)
+    chex.assert_shape(actions, (5, 5))
+    assert np.all(actions[:3, 4] == 0)  # the padded unit of the smaller set stays in reserve
+    data = make_env_data(scen, p, expert_action=actions)
+    env = AssignmentEnv(p, data)
+    check_expert_actions(env, actions)
+    final_J = jax.jit(lambda i, a: replay_plans(env, i, a).final_J)(jnp.arange(5), jnp.asarray(actions))
+    optima = np.concatenate([set_plans(path)["J_opt"] for path in paths])
+    np.testing.assert_allclose(np.asarray(final_J), optima, rtol=1e-5)
+    bad = actions.copy()
+    bad[3, 0] = 1 + 4 * 7  # one past the last action of the padded sizes
+    with pytest.raises(ValueError, match="illegal"):
+        check_expert_actions(env, bad)
+    with pytest.raises(ValueError, match="shape"):
+        make_env_data(scen, p, expert_action=actions[:, :4])

@@ -46,9 +46,37 @@ def test_tiny_training_improves_mean_return(small):
     after = greedy_mean_J(cfg, runner.params, p, data)
     chex.assert_shape(metrics["mean_return"], (cfg.updates,))  # per-update summaries only
     assert np.all(np.isfinite(np.asarray(metrics["value_loss"])))
+    assert np.all(np.isnan(np.asarray(metrics["imitation_ce"])))  # no imitation term
     assert after < before - 0.01, (before, after)
     rets = np.asarray(metrics["mean_return"])
     assert rets[-10:].mean() > rets[:10].mean()
+
+
+def test_imitation_term_pulls_ppo_towards_the_exact_plans(small):
+    from wta_jax.agents.imitation import expert_actions, expert_trajectories, imitation_loss
+    from wta_jax.solvers import solve
+
+    p, data = small
+    res = solve("exact", p, data)
+    cfg = TrainConfig(updates=20, lr_start=3e-3, lr_end=3e-3, imitation_coef=5.0, **TINY)
+    init, update = make_parts(cfg, p)
+    with pytest.raises(ValueError, match="exact plans"):  # the set holds none
+        jax.eval_shape(update, jax.eval_shape(init, jax.random.PRNGKey(0), data), data)
+    env = cfg.policy_env(p, data)
+    actions = expert_actions(res.target, res.path, env.L)
+    expert = data.replace(expert_action=jnp.asarray(actions))
+    traj = expert_trajectories(env, jnp.arange(actions.shape[0]), jnp.asarray(actions))
+    runner = jax.jit(init)(jax.random.PRNGKey(0), expert)
+    net = cfg.network()
+    before = float(imitation_loss(net, runner.params, traj)[1][0])
+    runner, metrics = jax.jit(lambda r, d: jax.lax.scan(lambda rr, _: update(rr, d), r, None, cfg.updates))(
+        runner, expert)
+    _, (after, _, accuracy) = imitation_loss(net, runner.params, traj)
+    ce = np.asarray(metrics["imitation_ce"])
+    assert np.all(np.isfinite(ce)) and ce[-1] < ce[0]
+    # Cross-entropy 2.88 -> 1.61, the expert's action greedy at 7 of 12 steps; the same run without the term
+    # (imitation_coef 0, checked once) ends at 2.18 and 3 of 12.
+    assert float(after) < 0.6 * before and float(accuracy) > 0.5, (before, float(after), float(accuracy))
 
 
 def _params(cfg, key, data, p):

@@ -322,9 +322,9 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
     :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.
 
-    Two figures: without the cover guard, and with the guard on every episode -- its worst case. The default
-    guard re-runs only the plans that end infeasible (about 1 % of a trained policy's; most of an untrained
-    one's), so its cost lies between the two."""
+    Three figures: without the cover guard, and with the guard on every episode -- its worst case; then the
+    shipped policy as ``wta plan`` runs it, with the default guard, which re-runs only the plans that end
+    infeasible (a few % of a trained policy's own; most of an untrained one's), so its cost lies between."""
     if data is None:
         d = _bench_set("s1", 100, seed)
     import jax
@@ -333,7 +333,7 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.plan import PLAN_BATCH, Policy, greedy_batch, plan_set
+    from wta_jax.plan import PLAN_BATCH, Policy, greedy_batch, load_policy, plan_set
     from wta_jax.training.driver import Trainer
     from wta_jax.agents.gsppo import TrainConfig
 
@@ -352,8 +352,10 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
             jax.block_until_ready(greedy_batch(cfg, p, params, big, idx, True))
 
     out = {}
+    shipped = load_policy(None)
     for name, run in (("plan_scenarios_per_second", lambda: plan_set(policy, p, big, 0, guard=False)),
-                      ("plan_guarded_scenarios_per_second", guarded_everywhere)):
+                      ("plan_guarded_scenarios_per_second", guarded_everywhere),
+                      ("plan_shipped_scenarios_per_second", lambda: plan_set(shipped, p, big))):
         run()
         sec = float("inf")
         for _ in range(repeats):
@@ -363,7 +365,8 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
         out[name] = big.num_scenarios / sec
     print(f"greedy planning: {out['plan_scenarios_per_second']:,.0f} s1 scenarios per second without the cover "
           f"guard, {out['plan_guarded_scenarios_per_second']:,.0f} with it on every episode ({big.num_scenarios} "
-          f"scenarios in batches of {PLAN_BATCH}, compile excluded, best of {repeats})")
+          f"scenarios in batches of {PLAN_BATCH}, compile excluded, best of {repeats}); the shipped policy with "
+          f"the default guard: {out['plan_shipped_scenarios_per_second']:,.0f}")
     return out
 
 

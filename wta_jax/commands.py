@@ -171,6 +171,29 @@ def training_optima(set_paths: list[str]):
     return np.concatenate(parts)
 
 
+def training_plans(set_paths: list[str], n_units: int, n_paths: int):
+    """``expert_action [S, N]`` of the training scenarios in :func:`training_data`'s order, for padded sizes
+    ``n_units``, ``n_paths`` (padded units in reserve, action 0; a row of -1 where no feasible plan exists):
+    the exact plans of each set (:func:`wta_jax.solvers.set_plans`). Raises ``ValueError`` where a set is
+    beyond the exact solver."""
+    import numpy as np
+
+    from wta_jax.agents.imitation import expert_actions
+    from wta_jax.solvers import set_plans
+
+    parts = []
+    for path in set_paths:
+        plans = set_plans(path)
+        if plans is None:
+            raise ValueError(f"--imitation-coef: {path} is beyond the exact solver, so it has no exact plans to "
+                             f"imitate; train on sets within it, or with --imitation-coef 0")
+        actions = expert_actions(plans["target"], plans["path"], n_paths)
+        actions = np.pad(actions, ((0, 0), (0, n_units - actions.shape[1])))
+        actions[~np.asarray(plans["found"], bool)] = -1
+        parts.append(actions)
+    return np.concatenate(parts)
+
+
 def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
     import os
 
@@ -222,7 +245,17 @@ def cmd_train(cfg: TrainCommand, args: argparse.Namespace) -> int:
                                                                                       in set_paths]
     J_opt = training_optima(set_paths) if cfg.optima == "auto" else None
     record["optima"] = "exact, per training scenario" if J_opt is not None else "none"
-    env_data = make_env_data(scenarios_from_set(data), params, J_opt)
+    scen = scenarios_from_set(data)
+    expert_action = None
+    if getattr(train_cfg, "imitation_coef", 0.0) > 0:
+        from wta_jax.agents.imitation import check_expert_actions
+
+        _, n_units, _, n_paths = scen.path_valid.shape
+        expert_action = training_plans(set_paths, n_units, n_paths)
+        record["imitation"] = f"exact plans of {int((expert_action[:, 0] >= 0).sum())} training scenarios"
+    env_data = make_env_data(scen, params, J_opt, expert_action)
+    if expert_action is not None:
+        check_expert_actions(train_cfg.policy_env(params, env_data), expert_action)
     init_params = None
     if cfg.init:
         from wta_jax.plan import load_policy

@@ -101,13 +101,18 @@ class EnvData:
 
     ``option_order [O]`` (int, optional): a permutation of the option features; where given, every observation's
     ``options[..., f]`` is feature ``option_order[f]`` (the plasticity study's control task: the same problem
-    in a code the network must learn anew). ``None``, the default, is the features in their documented order."""
+    in a code the network must learn anew). ``None``, the default, is the features in their documented order.
+
+    ``expert_action [S, N]`` (int, optional): the environment's action at each step of an exact plan of each
+    scenario (:func:`wta_jax.agents.imitation.expert_actions`), a row of -1 where none is known; what GSPPO's
+    ``imitation_coef`` clones. ``None``, the default: no plans."""
 
     scen: Scenario
     der: Derived
     later: chex.Array
     J_opt: chex.Array
     option_order: chex.Array | None = None
+    expert_action: chex.Array | None = None
 
     @property
     def num_scenarios(self) -> int:
@@ -330,20 +335,28 @@ def initial_J(params: Params, scen: Scenario) -> chex.Array:
     return params.lam * params.z_min * jnp.sum(scen.target_mask.astype(jnp.float32))
 
 
-def make_env_data(scen: Scenario, params: Params, J_opt=None) -> EnvData:
+def make_env_data(scen: Scenario, params: Params, J_opt=None, expert_action=None) -> EnvData:
     """The set on the device; ``J_opt [S]``: the scenarios' exact optima (NaN or inf where unknown or where
-    no feasible plan exists; default: none known)."""
+    no feasible plan exists; default: none known); ``expert_action [S, N]``: see :class:`EnvData` (checked
+    for shape only; :func:`wta_jax.agents.imitation.expert_trajectories` checks that the plans are legal)."""
     from wta_jax.model import derive_set
 
-    s = scen.unit_type.shape[0]
+    s, n = scen.unit_type.shape
     if J_opt is None:
         J_opt = np.full(s, np.nan, np.float32)
     J_opt = np.asarray(J_opt, np.float32)
     if J_opt.shape != (s,):
         raise ValueError(f"J_opt must hold one optimum per scenario, shape ({s},); got {J_opt.shape}")
     J_opt = np.where(np.isfinite(J_opt) & (J_opt > 0), J_opt, np.nan).astype(np.float32)
+    if expert_action is not None:
+        expert_action = np.asarray(expert_action, np.int32)
+        if expert_action.shape != (s, n):
+            raise ValueError(f"expert_action must hold one action per scenario and unit, shape ({s}, {n}); got "
+                             f"{expert_action.shape}")
+        expert_action = jnp.asarray(expert_action)
     der = derive_set(scen, params)
-    return EnvData(scen=scen, der=der, later=jax.jit(jax.vmap(later_table))(scen, der), J_opt=jnp.asarray(J_opt))
+    return EnvData(scen=scen, der=der, later=jax.jit(jax.vmap(later_table))(scen, der), J_opt=jnp.asarray(J_opt),
+                   expert_action=expert_action)
 
 
 def normalised_reward(data: EnvData, index: chex.Array, final_J: chex.Array) -> chex.Array:

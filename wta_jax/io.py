@@ -24,6 +24,14 @@ class WtaFileError(ValueError):
     """A file that is missing, unreadable, or not of the expected form; the message names the problem."""
 
 
+def file_sha256(path: str) -> str:
+    """The SHA-256 of a file's bytes, hex (what caches are keyed by)."""
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
 def atomic_write_bytes(path: str, data: bytes) -> None:
     try:
         _atomic_write_bytes(path, data)

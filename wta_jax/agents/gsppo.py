@@ -7,7 +7,11 @@ One update (Algorithm 3):
    rollout boundaries; the EHR (GRU) state stored before each observation is consumed (Algorithm 1, line 4);
 3. advantages by GAE, bootstrapped with the EHR's final state (Algorithm 1, line 7);
 4. ``update_epochs`` of PPO-clip over minibatches of whole sequences of length ``seq_len``, re-running the
-   GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17);
+   GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17).
+   With ``imitation_coef > 0`` (not in the paper) every minibatch's loss also holds that weight times the
+   cross-entropy of exact plans' actions, on one batch of plans per update replayed in the environment
+   (:func:`wta_jax.agents.imitation.sample_expert`): cloning keeps the plans near the optimum, RL teaches
+   what cloning does not, the cost of crossing the coverage boundary;
 5. NPE: each parameter group shrunk towards a fresh initialisation (Algorithm 2);
 6. plasticity diagnostics of the updated network (:mod:`wta_jax.agents.diagnostics`) on up to 256 rows of
    the rollout: dormant units per layer, the GRU's saturation, effective ranks, parameter norms and change.
@@ -31,12 +35,13 @@ from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation, mean_where, normalised_reward
 from wta_jax.agents.diagnostics import COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics
+from wta_jax.agents.imitation import imitation_loss, sample_expert
 from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
 from wta_jax.training.config import TrainConfig
 
-METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef") + DIAGNOSTICS
+METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef", "imitation_ce") + DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "entropy", "value_loss")
 
 
@@ -133,8 +138,9 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
                            h=net.initial_carry(n_env), last_done=jnp.ones((n_env,), bool),
                            ep_return=jnp.zeros((n_env,)), key=key, update=jnp.zeros((), jnp.int32))
 
-    def loss_fn(params, seq: Transition, adv, targets, ent_coef):
-        """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state."""
+    def loss_fn(params, seq: Transition, adv, targets, ent_coef, expert):
+        """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state;
+        plus ``imitation_coef`` times the cross-entropy of the expert's actions along ``expert`` (or ``None``)."""
 
         # Only the GRU is sequential: embeddings and heads run on all seq_len x B steps at once.
         logits, value = sequence_pass(net, params, seq.h[0], seq.obs, seq.reset)
@@ -149,7 +155,12 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         entropy = -(probs * logp_all).sum(-1).mean()
         total = actor + cfg.vf_coef * critic - ent_coef * entropy
         approx_kl = ((ratio - 1) - (logp - seq.log_prob)).mean()
-        return total, (actor, critic, entropy, approx_kl)
+        if expert is None:
+            ce = jnp.full((), jnp.nan)
+        else:  # the expert's value targets are costs, not this environment's returns: no value term
+            _, (ce, _, _) = imitation_loss(net, params, expert, value_coef=0.0)
+            total = total + cfg.imitation_coef * ce
+        return total, (actor, critic, entropy, approx_kl, ce)
 
     def update(runner: RunnerState, data: EnvData, npe_scale=1.0) -> tuple[RunnerState, dict]:
         env = env_of(data)
@@ -189,6 +200,14 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
         seqs = jax.tree_util.tree_map(to_seq, (traj, adv, targets))
         n_seq = n_chunks * n_env
         opt_state = runner.opt_state
+        key, k_epochs, k_npe = jax.random.split(runner.key, 3)
+        expert = None
+        if cfg.imitation_coef > 0:
+            if data.expert_action is None:
+                raise ValueError("imitation_coef > 0 needs the exact plans of the training set (EnvData."
+                                 "expert_action); wta train solves them where the sets are within the exact solver")
+            expert = sample_expert(env, data.expert_action, jax.random.fold_in(k_npe, 1),
+                                   n_seq // cfg.num_minibatches)
 
         def epoch(carry, key):
             params, opt_state = carry
@@ -200,14 +219,13 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             def minibatch(carry, batch):
                 params, opt_state = carry
                 seq, a, tg = batch
-                grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef)
+                grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef, expert)
                 updates, opt_state = tx.update(grads, opt_state, params)
                 return (optax.apply_updates(params, updates), opt_state), (*aux, optax.tree.norm(grads))
 
             (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), mb)
             return (params, opt_state), aux
 
-        key, k_epochs, k_npe = jax.random.split(runner.key, 3)
         runner_params = runner.params
         (params, opt_state), aux = jax.lax.scan(epoch, (runner.params, opt_state),
                                                 jax.random.split(k_epochs, cfg.update_epochs))
@@ -215,7 +233,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             params = npe(params, init_params(k_npe, runner.obs), cfg.npe_betas, npe_scale)
         runner = runner.replace(params=params, opt_state=opt_state, key=key, update=runner.update + 1)
         n_done = jnp.maximum(traj.done.sum(), 1)
-        actor, critic, entropy, kl, grad_norm = (x.mean() for x in aux)
+        actor, critic, entropy, kl, ce, grad_norm = (x.mean() for x in aux)
         # Diagnostics of the updated network on one forward pass of `probe` rollout rows, environment e at
         # step e mod num_steps: episodes have a fixed length, so one step alone would be one unit position.
         if cfg.diagnostics:
@@ -236,7 +254,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             "feasible_share": jnp.where(traj.done, traj.feasible, False).sum() / n_done,
             "normalised_reward": mean_where(traj.normalised_reward, traj.done),
             "entropy": entropy, "actor_loss": actor, "value_loss": critic, "approx_kl": kl,
-            "lr": lr, "ent_coef": ent_coef, **diagnostics,
+            "lr": lr, "ent_coef": ent_coef, "imitation_ce": ce, **diagnostics,
         }
         return runner, metrics
 

@@ -54,10 +54,9 @@ def expert_actions(target: np.ndarray, path: np.ndarray, num_paths: int) -> np.n
     return np.where(target >= 0, 1 + target * num_paths + path, 0).astype(np.int32)
 
 
-def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Array) -> Trajectories:
-    """Replay ``actions [S, N]`` in scenarios ``index [S]``; raises ``ValueError`` if any action is out of range
-    or illegal where it is taken (the environment would take the reserve instead, and a plan that does not fit
-    the scenarios would teach wrong actions silently)."""
+def replay_plans(env: AssignmentEnv, index: chex.Array, actions: chex.Array) -> Trajectories:
+    """The trajectories of ``actions [S, N]`` replayed in scenarios ``index [S]`` (pure, jittable; unchecked:
+    see :func:`expert_trajectories`)."""
 
     def one(i, a):
         def body(s, ai):
@@ -68,9 +67,25 @@ def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Arr
         final, obs = jax.lax.scan(body, env.reset_state(i), a)
         return obs, final.J
 
-    obs, final_J = jax.jit(jax.vmap(one))(jnp.asarray(index), jnp.asarray(actions))
-    obs = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), obs)
-    action = jnp.asarray(actions).T
+    obs, final_J = jax.vmap(one)(index, actions)
+    return Trajectories(obs=jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), obs), action=actions.T,
+                        final_J=final_J)
+
+
+def sample_expert(env: AssignmentEnv, expert_action: chex.Array, key: chex.PRNGKey, batch: int) -> Trajectories:
+    """The replayed exact plans of ``batch`` scenarios drawn uniformly, with replacement, among those of
+    ``expert_action [S, N]`` (:attr:`wta_jax.env.EnvData.expert_action`) that hold one (rows of -1 do not)."""
+    known = (expert_action[:, 0] >= 0).astype(jnp.float32)
+    index = jax.random.choice(key, known.shape[0], (batch,), p=known / jnp.maximum(known.sum(), 1.0))
+    return replay_plans(env, index, expert_action[index])
+
+
+def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Array) -> Trajectories:
+    """Replay ``actions [S, N]`` in scenarios ``index [S]``; raises ``ValueError`` if any action is out of range
+    or illegal where it is taken (the environment would take the reserve instead, and a plan that does not fit
+    the scenarios would teach wrong actions silently)."""
+    traj = jax.jit(lambda i, a: replay_plans(env, i, a))(jnp.asarray(index), jnp.asarray(actions))
+    obs, action = traj.obs, traj.action
     n_actions = obs.action_mask.shape[-1]
     in_range = (action >= 0) & (action < n_actions)
     legal = in_range & jnp.take_along_axis(obs.action_mask, jnp.clip(action, 0, n_actions - 1)[..., None], -1)[..., 0]
@@ -78,7 +93,19 @@ def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Arr
         n_bad = int((~legal).sum())
         raise ValueError(f"{n_bad} expert actions are illegal in the environment where they are taken; the plans "
                          f"do not belong to these scenarios")
-    return Trajectories(obs=obs, action=action, final_J=final_J)
+    return traj
+
+
+def check_expert_actions(env: AssignmentEnv, expert_action: np.ndarray, chunk: int = 1024) -> None:
+    """Raise ``ValueError`` unless every known plan of ``expert_action [S, N]`` (rows of -1: none) is legal
+    where it is taken in ``env`` (:func:`expert_trajectories`, in chunks of ``chunk`` scenarios)."""
+    expert_action = np.asarray(expert_action)
+    known = np.flatnonzero(expert_action[:, 0] >= 0)
+    if known.size == 0:
+        raise ValueError("no scenario of the training set has an exact plan to imitate")
+    for start in range(0, known.size, chunk):
+        index = known[start:start + chunk]
+        expert_trajectories(env, jnp.asarray(index), jnp.asarray(expert_action[index]))
 
 
 def imitation_loss(net, params, traj: Trajectories, value_coef: float = 0.5):

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wta_jax.env import EnvData
+from wta_jax.io import file_sha256
 from wta_jax.model import cost_set
 from wta_jax.params import Params
 from wta_jax.rounds import while_time_left
@@ -102,13 +103,6 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
     return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
 
 
-def _sha256(path: str) -> str:
-    import hashlib
-
-    with open(path, "rb") as fh:
-        return hashlib.sha256(fh.read()).hexdigest()
-
-
 def _cache_path(set_path: str) -> str:
     import os
 
@@ -140,7 +134,7 @@ def set_plans(set_path: str, progress: bool = True) -> dict | None:
     Computed once and cached beside the set as ``<set>.optima.npz``, keyed by the set file's SHA-256 (a set
     rewritten under the same name is solved anew); the cache is written to a temporary file, then renamed.
     """
-    return _set_plans(set_path, _sha256(set_path), progress)
+    return _set_plans(set_path, file_sha256(set_path), progress)
 
 
 def _set_plans(set_path: str, digest: str, progress: bool) -> dict | None:
@@ -173,7 +167,7 @@ def set_optima(set_path: str, progress: bool = True) -> np.ndarray | None:
     """The exact optimum ``J* [S]`` of every scenario of the set file ``set_path`` (NaN where none is feasible),
     or ``None`` where the set is beyond the exact solver: :func:`set_plans`'s ``J_opt``, from the same cache (a
     cache holding the optima only, as earlier versions wrote, is read as it is)."""
-    digest = _sha256(set_path)
+    digest = file_sha256(set_path)
     cached = _exact_cache(set_path, digest, ("J_opt",))
     if cached is not None:
         return cached["J_opt"].astype(np.float32)

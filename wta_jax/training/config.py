@@ -96,6 +96,10 @@ class TrainConfig(CommonConfig):
     npe_policy: float = _f(1e-3, "NPE beta of the policy head")
     npe_value: float = _f(1e-3, "NPE beta of the value head")
     layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
+    imitation_coef: float = _f(0.0, "weight of a behaviour-cloning term beside the PPO loss: the cross-entropy of "
+                                    "the training sets' exact plans' actions (solved once and cached beside each "
+                                    "set; wta_jax.agents.imitation), on one minibatch of plans per update; 0: "
+                                    "pure RL")
     diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
                                  "off: their columns hold NaN)")
 
@@ -107,6 +111,8 @@ class TrainConfig(CommonConfig):
             raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
         if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
             raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+        if self.imitation_coef < 0:
+            raise ValueError(f"imitation_coef must be >= 0, not {self.imitation_coef}")
 
     def env_steps_per_update(self, n_units: int) -> int:
         return self.num_envs * self.num_steps
