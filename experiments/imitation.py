@@ -1,5 +1,5 @@
 """Imitation of exact plans as a polish of the RL policy: behaviour cloning of the exact solver's plans on the
-training sets of s1-s3, from the shipped GSPPO policy, with the validation greedy gap tracked along the way.
+training sets of s1-s3, from the default run's GSPPO policy, with the validation greedy gap tracked along the way.
 
     python experiments/imitation.py                          # s1 s2 s3 training sets, 600 steps
     python experiments/imitation.py --families s1 --steps 300
@@ -29,6 +29,7 @@ sys.path.insert(0, HERE)
 from evaluate_policy import load, load_data, make_set  # noqa: E402
 
 RESULTS = os.path.join(HERE, "results")
+DEFAULT_RUN = os.path.join(ROOT, "checkpoints", "default", "params.msgpack")
 
 
 def expert_plans(set_path: str):
@@ -47,7 +48,8 @@ def main(argv=None) -> int:
     ap.add_argument("--families", nargs="+", default=["s1", "s2", "s3"])
     ap.add_argument("--sets", nargs="+", default=None, metavar="FAMILY=SET.npz",
                     help="more training sets, each added to its family's (within 12 units)")
-    ap.add_argument("--init", default=None, help="initial policy (default: the shipped one)")
+    ap.add_argument("--init", default=DEFAULT_RUN, help="initial policy (default: the default run's GSPPO policy, "
+                                                        "checkpoints/default)")
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--eval-every", type=int, default=100)
     ap.add_argument("--batch", type=int, default=256)
@@ -132,7 +134,7 @@ def main(argv=None) -> int:
         w = csv.DictWriter(fh, fieldnames=["step", *METRICS])
         w.writeheader()
         w.writerows(rows)
-    extra = {"imitation": {**vars(args), "best_step": best[1], "init": args.init or "shipped",
+    extra = {"imitation": {**vars(args), "best_step": best[1], "init": args.init,
                            "train_scenarios": sizes}}
     export_policy(os.path.join(args.out, "params.msgpack"), cfg, best[2], extra)
     doc = {"command": "python experiments/imitation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -155,7 +157,7 @@ def plot(doc: dict, path: str) -> None:
     steps = [c["step"] for c in doc["curve"]]
     for fam in doc["curve"][0]["validation"]:
         ax.plot(steps, [100 * c["validation"][fam]["mean_gap"] for c in doc["curve"]], marker="o", label=fam)
-    ax.set_xlabel("imitation steps (0: the shipped GSPPO policy)")
+    ax.set_xlabel("imitation steps (0: the initial policy)")
     ax.set_ylabel("validation greedy gap (%)")
     ax.set_title("Cloning exact plans from the RL policy")
     ax.grid(alpha=0.3)

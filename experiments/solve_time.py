@@ -94,12 +94,14 @@ def main(argv=None):
     import jax
 
     from wta_jax.evaluate import gap_to_exact
-    from wta_jax.plan import load_policy, plan_set
+    from wta_jax.io import file_sha256
+    from wta_jax.plan import DEFAULT_POLICY, load_policy, plan_set
     from wta_jax.solvers import solve
 
     policy = load_policy(args.params)
     doc = {**budget.record(), "repeats": budget.timing_repeats, "samples": budget.timing_samples,
-           "policy": args.params or "shipped", "cores": os.cpu_count(), "by_paths": {}}
+           "policy": args.params or "shipped", "policy_sha256": file_sha256(args.params or DEFAULT_POLICY),
+           "cores": os.cpu_count(), "by_paths": {}}
     for L, (set_path, prep) in preps.items():
         p, data, exact = suite.load_scored(set_path)
         one = lambda i: jax.tree_util.tree_map(lambda x: x[i:i + 1], data)  # noqa: E731

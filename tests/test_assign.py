@@ -126,10 +126,10 @@ def test_assign_with_the_shipped_policy_from_another_folder(assigned, tmp_path, 
     assert json.loads((tmp_path / "plans.json").read_text())[0]["target"]
 
 
-def test_packaged_policy_is_the_default_run_and_is_in_the_wheel():
+def test_packaged_policy_is_the_shipped_run_and_is_in_the_wheel():
     from wta_jax.plan import DEFAULT_POLICY
 
-    with open(DEFAULT_POLICY, "rb") as a, open(os.path.join(ROOT, "checkpoints", "default", "params.msgpack"),
+    with open(DEFAULT_POLICY, "rb") as a, open(os.path.join(ROOT, "checkpoints", "shipped", "params.msgpack"),
                                                "rb") as b:
         assert a.read() == b.read()
     import tomllib
