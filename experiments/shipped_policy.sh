@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # How the shipped policy (wta_jax/data/policy/params.msgpack = checkpoints/shipped/params.msgpack) was made:
 # the default GSPPO run, then imitation of exact plans in two stages, then 40 GSPPO updates with the imitation
-# term. Each stage is skipped where its output exists (rerun after deleting it). About 75 min on the 2-core CPU
-# of this project with other jobs beside it, 40 of them the exact solver on the extra sets (solved once, cached
-# beside each set as <set>.optima.npz). Run from the repository root: bash experiments/shipped_policy.sh
+# term. Each stage is skipped where its output exists (rerun after deleting it). About 100 min on the 2-core
+# CPU of this project with other jobs beside it: the exact plans of the sets about 35 (solved once, cached beside
+# each set as <set>.optima.npz), the cloning 40, the default run 12-20, the RL stage 8. Run from the repository root: bash experiments/shipped_policy.sh
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 WTA=${WTA:-.venv/bin/wta}

@@ -2,6 +2,8 @@
 gradient steps make the policy take the expert's actions."""
 from __future__ import annotations
 
+import os
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -19,7 +21,9 @@ from wta_jax.solvers import solve
 @pytest.fixture(scope="module")
 def expert(zug_env):
     p, data = zug_env
-    policy = load_policy(None)
+    # The default run's GSPPO policy: it never saw exact plans (the shipped one was cloned on them).
+    policy = load_policy(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints",
+                                      "default", "params.msgpack"))
     env = policy.config.policy_env(p, data)
     res = solve("exact", p, data)
     assert res.found.all()
