@@ -68,10 +68,11 @@ def test_imitation_term_pulls_ppo_towards_the_exact_plans(small):
     traj = expert_trajectories(env, jnp.arange(actions.shape[0]), jnp.asarray(actions))
     runner = jax.jit(init)(jax.random.PRNGKey(0), expert)
     net = cfg.network()
-    before = float(imitation_loss(net, runner.params, traj)[1][0])
+    clone_loss = jax.jit(lambda prm: imitation_loss(net, prm, traj)[1])  # one compile for both calls
+    before = float(clone_loss(runner.params)[0])
     runner, metrics = jax.jit(lambda r, d: jax.lax.scan(lambda rr, _: update(rr, d), r, None, cfg.updates))(
         runner, expert)
-    _, (after, _, accuracy) = imitation_loss(net, runner.params, traj)
+    after, _, accuracy = clone_loss(runner.params)
     ce = np.asarray(metrics["imitation_ce"])
     assert np.all(np.isfinite(ce)) and ce[-1] < ce[0]
     # Cross-entropy 2.88 -> 1.61, the expert's action greedy at 7 of 12 steps; the same run without the term
