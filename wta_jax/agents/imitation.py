@@ -84,7 +84,12 @@ def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Arr
     """Replay ``actions [S, N]`` in scenarios ``index [S]``; raises ``ValueError`` if any action is out of range
     or illegal where it is taken (the environment would take the reserve instead, and a plan that does not fit
     the scenarios would teach wrong actions silently)."""
-    traj = jax.jit(lambda i, a: replay_plans(env, i, a))(jnp.asarray(index), jnp.asarray(actions))
+    return _checked_replay(jax.jit(lambda i, a: replay_plans(env, i, a)), index, actions)
+
+
+def _checked_replay(replay: Callable, index, actions) -> Trajectories:
+    """``replay(index, actions)``, raising ``ValueError`` where an action is out of range or illegal."""
+    traj = replay(jnp.asarray(index), jnp.asarray(actions))
     obs, action = traj.obs, traj.action
     n_actions = obs.action_mask.shape[-1]
     in_range = (action >= 0) & (action < n_actions)
@@ -98,14 +103,15 @@ def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Arr
 
 def check_expert_actions(env: AssignmentEnv, expert_action: np.ndarray, chunk: int = 1024) -> None:
     """Raise ``ValueError`` unless every known plan of ``expert_action [S, N]`` (rows of -1: none) is legal
-    where it is taken in ``env`` (:func:`expert_trajectories`, in chunks of ``chunk`` scenarios)."""
+    where it is taken in ``env`` (as :func:`expert_trajectories` checks, in chunks of ``chunk`` scenarios)."""
     expert_action = np.asarray(expert_action)
     known = np.flatnonzero(expert_action[:, 0] >= 0)
     if known.size == 0:
         raise ValueError("no scenario of the training set has an exact plan to imitate")
+    replay = jax.jit(lambda i, a: replay_plans(env, i, a))  # one program for every full chunk
     for start in range(0, known.size, chunk):
         index = known[start:start + chunk]
-        expert_trajectories(env, jnp.asarray(index), jnp.asarray(expert_action[index]))
+        _checked_replay(replay, index, expert_action[index])
 
 
 def imitation_loss(net, params, traj: Trajectories, value_coef: float = 0.5):
