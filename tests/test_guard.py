@@ -124,6 +124,45 @@ def test_guard_tables():
     chex.assert_shape(subsets(4), (15, 4))
     chex.assert_shape(subsets(12), (13, 12))  # single targets and the whole set
     assert unit_sets(3)[5].tolist() == [1, 0, 1]  # set 5 = units 0 and 2
+    # Static steps: the endgame's window, and the runs of steps a guarded rollout scans with one window.
+    assert [guard.step_window(7, 4, m) for m in (None, 6, 3, 0)] == [6, 6, 3, 0]
+    assert guard.step_window(10, 6, 8) is None and guard.step_window(10, 6, 7) == 7  # s2: steps 0-1 come before
+    assert guard.step_segments(7, 4) == [(0, 1, 6), (1, 2, 5), (2, 7, 4)]
+    assert guard.step_segments(10, 6) == [(0, 2, 9), (2, 3, 7), (3, 4, 6), (4, 10, 5)]
+    with pytest.raises(ValueError, match="out of range"):
+        guard.step_window(7, 4, 7)
+
+
+@pytest.mark.parametrize("family", ["s1", "s2"])
+def test_static_step_windows_give_the_traced_masks(family, monkeypatch):
+    # A static count of the units still to come (or, in the endgame, any bound on it up to R) runs the endgame's
+    # programme over fewer units and skips it before the endgame: the masks must be the traced step's, bit for bit.
+    if family == "s1":
+        p, data = tight_set(16, 8, S1_TYPES, 4, 3)
+    else:  # s2-sized with a smaller window, so that steps 0-3 come before the endgame
+        monkeypatch.setattr(guard, "DP_BUDGET", 20 * 4 ** 6)
+        p, data = tight_set(17, 6, np.array([0, 1, 1, 2, 2, 2, 2, 3, 3, 3]), 6, 2)
+    env = AssignmentEnv(p, data)
+    r = endgame_units(env.N, env.K)
+    traced = jax.jit(env.guard_masks)
+    static = {m: jax.jit(lambda s, m=m: env.guard_masks(s, remaining=m)) for m in range(env.N)}
+    compared = 0
+    for state in random_states(env, np.random.default_rng(3), 24, range(env.N)):
+        left = env.N - 1 - int(state.step)
+        want = traced(state)
+        if family == "s1":  # every bound in the endgame
+            bounds = range(left, r + 1)
+        else:  # the bound R in the endgame, and before it the count the scan of those steps passes (any above R)
+            bounds = [r] if left <= r else [env.N - 1]
+        for m in bounds:
+            got = static[m](state)
+            for w, g in zip(want, got):
+                if w is None:
+                    assert g is None
+                else:
+                    np.testing.assert_array_equal(np.asarray(g), np.asarray(w), err_msg=f"step {state.step}, {m}")
+            compared += 1
+    assert compared >= 24
 
 
 def test_disjoint_unions_is_the_subset_convolution():
@@ -246,3 +285,12 @@ def test_lazy_guard_equals_guarding_every_episode(s1_random_policy):
     t_all, q_all, feasible = greedy_batch(policy.config, p, policy.params, data, jnp.arange(data.num_scenarios), True)
     np.testing.assert_array_equal(t, np.asarray(t_all))
     np.testing.assert_array_equal(q, np.asarray(q_all))
+
+
+def test_guarded_reruns_pad_to_few_sizes():
+    from wta_jax.plan import padded_size
+
+    assert [padded_size(n) for n in (1, 3, 5, 7, 82, 97)] == [1, 3, 6, 8, 96, 128]
+    sizes = [padded_size(n) for n in range(1, 513)]
+    assert all(n <= s <= max(n, 1.5 * n) for n, s in zip(range(1, 513), sizes))  # at most a third wasted
+    assert len(set(sizes)) <= 2 * 9 + 1  # about twice the powers of two up to 512

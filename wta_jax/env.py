@@ -189,7 +189,7 @@ class AssignmentEnv:
     def action_mask(self, state: State) -> chex.Array:
         return self._mask_and_groups(state)[0]
 
-    def guarded_mask(self, state: State, certify: bool = True) -> chex.Array:
+    def guarded_mask(self, state: State, certify: bool = True, remaining: int | None = None) -> chex.Array:
         """``[1 + K L]``: :meth:`action_mask` less the actions after which the plan can no longer be feasible
         (the cover guard, :mod:`wta_jax.guard`); the plain mask where the guard leaves no action (the plan
         already cannot be feasible). A decoding constraint: the observation and the dynamics do not use it.
@@ -198,13 +198,16 @@ class AssignmentEnv:
         s1 and s3): of those actions, the ones after which the largest-first rule still completes a covering
         (:func:`wta_jax.guard.certified_mask`), where there are any. Before the endgame the guard alone is
         sound but incomplete (a third of s5's guarded greedy plans ended infeasible); the preference is not
-        sound, so it never empties the mask."""
-        mask, guarded, certified = self.guard_masks(state, certify)
+        sound, so it never empties the mask.
+
+        ``remaining`` (optional, static: ``N - 1 - step``, :func:`wta_jax.guard.step_window`): the same mask with
+        less work (a rollout that unrolls its endgame steps passes it)."""
+        mask, guarded, certified = self.guard_masks(state, certify, remaining)
         if certified is not None:
             guarded = jnp.where(jnp.any(certified), certified, guarded)
         return jnp.where(jnp.any(guarded) & (state.step < self.N), guarded, mask)
 
-    def guard_masks(self, state: State, certify: bool = True
+    def guard_masks(self, state: State, certify: bool = True, remaining: int | None = None
                     ) -> tuple[chex.Array, chex.Array, chex.Array | None]:
         """``(action mask, guarded, certified)``, each ``[1 + K L]``: the plain mask, the sound guard's actions
         (:func:`wta_jax.guard.guard_mask`) and, with ``certify`` where the episode has steps before the exact
@@ -218,11 +221,11 @@ class AssignmentEnv:
         after = (jnp.arange(self.N) > state.step) & scen.unit_mask
         args = (p, scen, der, g, i, after, self.data.later[state.index], self._short(old.F, zs) > 0,
                 self._short(new.F, zs[:, None]) > 0)
-        res_ok, opt_ok = guard_mask(*args)
+        res_ok, opt_ok = guard_mask(*args, remaining=remaining)
         guarded = jnp.concatenate([res_ok[None], (opt & opt_ok).reshape(-1)])
         if not (certify and has_open_steps(self.N, self.K)):
             return mask, guarded, None
-        res_c, opt_c = certified_mask(*args)
+        res_c, opt_c = certified_mask(*args, remaining=remaining)
         return mask, guarded, guarded & jnp.concatenate([res_c[None], opt_c.reshape(-1)])
 
     def _mask_and_groups(self, state: State) -> tuple[chex.Array, Groups, chex.Array]:

@@ -175,7 +175,7 @@ def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z
     raw_s, hq_s, zh_s = (members @ jnp.stack([Z, (unit_type == HQ).astype(jnp.float32),
                                               (unit_type == ZH).astype(jnp.float32)], -1)).T  # each [2^R]
     fits = members @ (1.0 - join.astype(jnp.float32)) == 0  # [2^R, K] every unit of the set can join t
-    web_set = jnp.maximum(webmax, jnp.max(members[:, :, None] * web, 1))  # [2^R, K] each unit by its best link
+    web_set = jnp.maximum(webmax, jnp.max(members[:, :, None] * web, 1, initial=0.0))  # [2^R, K] (R = 0: none)
     empty = jnp.arange(2 ** r)[:, None] == 0
 
     # Without the current unit: does the set, added to t's group, cover t within z_max?
@@ -262,7 +262,8 @@ def _to_actions(ok: chex.Array, short_new: chex.Array) -> tuple[chex.Array, chex
 
 
 def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array, after: chex.Array,
-               later: chex.Array, short_now: chex.Array, short_new: chex.Array) -> tuple[chex.Array, chex.Array]:
+               later: chex.Array, short_now: chex.Array, short_new: chex.Array, remaining: int | None = None
+               ) -> tuple[chex.Array, chex.Array]:
     """The guard for unit ``i``'s actions: ``(reserve_ok [], options_ok [K, L])``.
 
     Args:
@@ -270,6 +271,9 @@ def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array
         scenario's :func:`wta_jax.env.later_table` (which pairs are allowed, their least ``web``);
         ``short_now [K]`` the short targets before the step; ``short_new [K, L]`` whether target ``j`` is
         still short once ``i`` joins it by path ``k``.
+        remaining: optional, static: ``N - 1 - i``, the units still to come (see :func:`step_window`). Given,
+        the endgame's programme runs over those units only (``2^remaining`` sets instead of ``2^R``), and not
+        at all before the endgame, where its answer is not used; the masks are the same.
     """
     can_join, least_web = later[..., 0] > 0, later[..., LATER_WEB]
     N, K = can_join.shape
@@ -282,15 +286,65 @@ def guard_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array
     if r < N - 1:  # some steps come before the endgame
         ok = conditions_hold(p, scen.target_fp, raw, hq, zh, webmax, short, join, der.Z, scen.unit_type)
     reserve_ok, options_ok = _to_actions(ok, short_new)
-    if r > 0:
-        w = slice(N - r, N)  # the window: the episode's last r units
+    window = step_window(N, K, remaining)
+    if window is not None:
+        w = slice(N - window, N)  # the window: the episode's last units
         unit = (der.Z[i], (ut == HQ).astype(jnp.float32), (ut == ZH).astype(jnp.float32))
         res_exact, web_limit = completion_exists(p, scen.target_fp, tm, g.raw, g.hqnum, g.zhnum, g.webmax, unit,
                                                  join[w], least_web[w], der.Z[w], scen.unit_type[w])
-        before = i + 1 < N - r  # exact only when every unit still to come is in the window
+        # Exact only when every unit still to come is in the window (always, when the step is static).
+        before = False if remaining is not None else i + 1 < N - r
         reserve_ok = reserve_ok & (res_exact | before)
         options_ok = options_ok & ((der.web[i] <= web_limit[:, None]) | before)
     return reserve_ok, options_ok
+
+
+def step_window(n: int, k: int, remaining: int | None) -> int | None:
+    """How many of an episode's last units the endgame's programme runs over at a step (``None``: it does not
+    run). A traced step (``remaining=None``) runs it over the whole window of :func:`endgame_units` at every step
+    (the units already assigned cannot join: the sets holding them never count) and uses its answer only in the
+    endgame. A static ``remaining`` runs it over the last ``remaining`` units, and only in the endgame: before it,
+    pass any number above ``R``; in it, any number from the units still to come (``N - 1 - i``) to ``R`` (the
+    larger window gives the same answer for more work), so a ``lax.scan`` over several steps may pass its first
+    step's (:func:`step_segments`).
+
+    Example:
+        >>> [step_window(7, 4, m) for m in (None, 6, 2, 0)]  # s1: every step is in the endgame
+        [6, 6, 2, 0]
+        >>> step_window(10, 4, 9), step_window(10, 4, 7)  # s2: the endgame is its last 7 units
+        (None, 7)
+    """
+    r = endgame_units(n, k)
+    if remaining is None or r == 0:
+        return r if r > 0 else None
+    if not 0 <= remaining <= n - 1:
+        raise ValueError(f"remaining units {remaining} out of range for an episode of {n}")
+    return remaining if remaining <= r else None
+
+
+UNROLLED_WINDOWS = 2  # endgame steps with a window of their own; the work of a window of w units grows as 4^w
+
+
+def step_segments(n: int, k: int) -> list[tuple[int, int, int]]:
+    """``(first step, stop, remaining)`` runs of an episode's steps that can share one compiled step (one
+    ``lax.scan``) with that static ``remaining`` (:func:`step_window`): the steps before the endgame, then the
+    first :data:`UNROLLED_WINDOWS` endgame steps one by one (their windows hold most of the work), then the rest
+    with the window of the first of them.
+
+    Example:
+        >>> step_segments(7, 4)  # s1: windows of 6 and 5 units, then 4 for the last five steps
+        [(0, 1, 6), (1, 2, 5), (2, 7, 4)]
+        >>> step_segments(10, 4)  # s2: two steps before the endgame
+        [(0, 2, 9), (2, 3, 7), (3, 4, 6), (4, 10, 5)]
+    """
+    pre = n - 1 - endgame_units(n, k)
+    out = [(0, pre, n - 1)] if pre > 0 else []
+    t = pre
+    while t < n:
+        stop = t + 1 if t - pre < UNROLLED_WINDOWS else n
+        out.append((t, stop, n - 1 - t))
+        t = stop
+    return out
 
 
 def has_open_steps(n: int, k: int) -> bool:
@@ -300,7 +354,7 @@ def has_open_steps(n: int, k: int) -> bool:
 
 
 def certified_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.Array, after: chex.Array,
-                   later: chex.Array, short_now: chex.Array, short_new: chex.Array
+                   later: chex.Array, short_now: chex.Array, short_new: chex.Array, remaining: int | None = None
                    ) -> tuple[chex.Array, chex.Array]:
     """Unit ``i``'s actions after which the largest-first rule still completes a covering
     (:func:`constructive_completion`): ``(reserve [], options [K, L])``; every action in the exact endgame (the
@@ -309,9 +363,12 @@ def certified_mask(p: Params, scen: Scenario, der: Derived, g: Groups, i: chex.A
     Before the endgame :func:`guard_mask` is sound but not complete: on s5 its greedy plans ended infeasible a
     third of the time. Preferring the certified actions (:meth:`wta_jax.env.AssignmentEnv.guarded_mask`) keeps a
     plan on a path to a covering one. It is not sound -- it can drop an action that could still end feasible --
-    so it is only a preference, never the whole mask.
+    so it is only a preference, never the whole mask. ``remaining`` (optional, static, as :func:`guard_mask`'s):
+    in the endgame, every action, computing nothing.
     """
     N, K = later.shape[:2]
+    if remaining is not None and remaining <= endgame_units(N, K):
+        return jnp.ones((), bool), jnp.ones(short_new.shape, bool)
     join = (later[..., 0] > 0) & after[:, None]
     raw, hq, _, _, short = _outcomes(g, der.Z[i], scen.unit_type[i], short_now, scen.target_mask)
     ok = constructive_completion(p, scen.target_fp, raw, hq, short, join, der.Z, scen.unit_type)

@@ -22,6 +22,7 @@ import numpy as np
 from flax import serialization
 
 from wta_jax.env import EnvData
+from wta_jax.guard import step_segments
 from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
@@ -118,7 +119,9 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
 
     Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`. ``guard`` drops
     the actions after which the plan can no longer be feasible (:meth:`AssignmentEnv.guarded_mask`) from the
-    choice; the policy's inputs are unchanged.
+    choice; the policy's inputs are unchanged. Guarded episodes run their steps in a few scans
+    (:func:`wta_jax.guard.step_segments`), so that the guard's exact endgame looks only at the units still to come
+    (on s1 a fifth of the work of one scan).
     """
     env = policy.config.policy_env(p, data)
     net = policy.network
@@ -126,19 +129,23 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
     states = jax.vmap(env.reset_state)(index)
     obs = jax.vmap(env.observe)(states)
 
-    def body(carry, xs):
+    def body(carry, xs, remaining=None):
         states, obs, h = carry
         k, t = xs
         h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
         if guard:
-            logits = jnp.where(jax.vmap(env.guarded_mask)(states), logits, NEG_INF)
+            mask = jax.vmap(functools.partial(env.guarded_mask, remaining=remaining))(states)
+            logits = jnp.where(mask, logits, NEG_INF)
         action = jnp.argmax(logits, -1) if greedy else sample_action(k, logits, env.L, temperature, sampling)
         states, _, _, _ = jax.vmap(env.step_state)(states, action)
         return (states, jax.vmap(env.observe)(states), h), None
 
-    (states, _, _), _ = jax.lax.scan(body, (states, obs, net.initial_carry(b)),
-                                     (jax.random.split(key, env.N), jnp.arange(env.N)))
-    return states.target, states.path
+    carry, keys, steps = (states, obs, net.initial_carry(b)), jax.random.split(key, env.N), jnp.arange(env.N)
+    # Unguarded: one scan; guarded: a scan per run of steps that share the guard's static window.
+    for start, stop, remaining in step_segments(env.N, env.K) if guard else [(0, env.N, None)]:
+        carry, _ = jax.lax.scan(functools.partial(body, remaining=remaining), carry,
+                                (keys[start:stop], steps[start:stop]))
+    return carry[0].target, carry[0].path
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 5))
@@ -269,6 +276,18 @@ def _repair_batch(p: Params, data: EnvData, index, target, path):
     return jax.vmap(lambda i, t, q: descent(*_scenario(data, i), p, t, q, repair=True))(index, target, path)
 
 
+def padded_size(n: int) -> int:
+    """The least of ``1, 2, 3, 4, 6, 8, 12, 16, 24, ...`` (powers of two and 1.5 times them) at least ``n``: a
+    batch padded to it wastes at most a third, from about twice as many compiled sizes as powers of two.
+
+    Example:
+        >>> [padded_size(n) for n in (1, 3, 5, 7, 82, 97)]
+        [1, 3, 6, 8, 96, 128]
+    """
+    size = 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+    return size * 3 // 4 if size >= 4 and size * 3 // 4 >= n else size
+
+
 def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray, target: np.ndarray,
                     path: np.ndarray, feasible: np.ndarray) -> None:
     """Replace, in place, the infeasible greedy plans by guarded greedy plans.
@@ -278,13 +297,13 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     argmax over fewer actions that still hold the argmax is the same action (the guard does not touch the
     policy's inputs). Before the endgame of longer episodes the guard also prefers certified actions (not
     sound, :meth:`~wta_jax.env.AssignmentEnv.guarded_mask`): a plan the policy made feasible on its own is
-    kept as it is. Only the few infeasible plans are re-run, in batches padded to a power of two (few
+    kept as it is. Only the few infeasible plans are re-run, in a batch padded to :func:`padded_size` (few
     compiled sizes).
     """
     bad = np.flatnonzero(~feasible)
     if bad.size == 0:
         return
-    size = 1 << int(np.ceil(np.log2(bad.size)))
+    size = padded_size(bad.size)
     idx = np.concatenate([index[bad], np.full(size - bad.size, index[bad[0]])])
     t, q, _ = greedy_batch(policy.config, p, policy.params, data, jnp.asarray(idx), True)
     target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
