@@ -274,3 +274,24 @@ def test_every_subcommand_prints_its_help(capsys):
             wta_main([name, "--help"])
         assert exc.value.code == 0, name
         assert "--" in capsys.readouterr().out
+
+
+def test_wta_keeps_compiled_programs_in_its_cache_folder(tmp_path, monkeypatch):
+    """wta_jax.compile_cache: on in <WTA_CACHE_DIR>/xla, off with WTA_XLA_CACHE=0, a folder set for JAX kept."""
+    import jax
+
+    from wta_jax.compile_cache import enable_compile_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("WTA_XLA_CACHE", "0")
+        assert enable_compile_cache() is None and jax.config.jax_compilation_cache_dir is None
+        monkeypatch.delenv("WTA_XLA_CACHE")
+        monkeypatch.setenv("WTA_CACHE_DIR", str(tmp_path / "cache"))
+        folder = enable_compile_cache()
+        assert folder == str(tmp_path / "cache" / "xla") and os.path.isdir(folder)
+        assert jax.config.jax_compilation_cache_dir == folder
+        assert enable_compile_cache(str(tmp_path / "other")) == folder  # the folder already set is kept
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)

@@ -13,6 +13,7 @@ import os
 import sys
 from typing import Callable
 
+from wta_jax.compile_cache import enable_compile_cache
 from wta_jax.config import (_f, add_config_args, add_param_args, add_union_config_args, config_from_args,
                             params_from_args)
 
@@ -124,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    enable_compile_cache()  # wta_jax.compile_cache: a program compiled once on this machine is loaded after
     cls, fn, _, _ = COMMANDS[args.command]
     try:
         return fn(config_from_args(cls, args), args)
