@@ -86,7 +86,7 @@ def main(argv=None):
             summary = json.load(fh)["summary"]
         results["runs"][f"{algo} seed {s}"] = {"folder": os.path.relpath(out, ROOT), "seconds": summary["seconds"],
                                                "env_steps": summary["env_steps"], "updates": summary["updates"]}
-    policies = {"gsppo (shipped, 4.3M steps)": os.path.join(ROOT, "checkpoints", "default", "params.msgpack")}
+    policies = {"gsppo (default run, 4.3M steps)": os.path.join(ROOT, "checkpoints", "default", "params.msgpack")}
     for (algo, s), out in runs.items():
         policies[f"{algo} seed {s}"] = os.path.join(out, "params.msgpack")
     for name, path in sets.items():

@@ -12,7 +12,11 @@ validation set (Helsinki s1, seed 555), with and without the cover guard. Writes
 
 The first screen (150 updates, the first ten variants) counted the terminal next states in the statistics
 (``--norm-terminal``), as every CrossQ run did then; the second (``--updates 300 --name crossq_design_300``
-with the variants it names) found that this is what made the normalised critics diverge.
+with the variants it names) found that this is what made the normalised critics diverge. The third
+(``--updates 1000 --name crossq_design_1000``, the full default budget) asks how many gradient steps the actor
+and the critics need: a short run's 4 critic steps per 1,792 env steps leave the authors' policy delay of 3
+only 1,333 policy steps in all. A variant that names no ``--policy-delay`` runs with 3, the default of every
+screen until the third chose 1.
 """
 from __future__ import annotations
 
@@ -64,6 +68,13 @@ VARIANTS = {
                          "... batch normalisation for the whole run"),
     "shared, no terminal, momentum 0.9": (["--critic-norm", "shared", "--no-norm-weights", "--no-norm-terminal",
                                            "--brn-momentum", "0.9"], ""),
+    "shared, no terminal, delay 1": (["--critic-norm", "shared", "--no-norm-weights", "--no-norm-terminal",
+                                      "--policy-delay", "1"],
+                                     "... a policy and temperature step after every critic step (the authors' "
+                                     "delay of 3 leaves the actor a third of a short run's few gradient steps)"),
+    "shared, no terminal, delay 1, 8 steps": (["--critic-norm", "shared", "--no-norm-weights", "--no-norm-terminal",
+                                               "--policy-delay", "1", "--grad-steps", "8"],
+                                              "... and 8 gradient steps an update instead of 4"),
 }
 FIRST_SCREEN = list(VARIANTS)[:10]  # the 150-update screen of crossq_design.md
 
@@ -89,8 +100,9 @@ def main(argv=None):
     for name in args.variants:
         out = os.path.join(args.runs, folder(name))
         if not os.path.exists(os.path.join(out, "params.msgpack")):
+            delay = [] if "--policy-delay" in VARIANTS[name][0] else ["--policy-delay", "3"]  # the screens' own
             subprocess.run([wta, "train", "--algo", "crossq", "--set", train_set, "--updates", str(args.updates),
-                            "--out", out, *VARIANTS[name][0]], check=True)
+                            "--out", out, *VARIANTS[name][0], *delay], check=True)
     from wta_jax.evaluate import gap_to_exact
     from wta_jax.plan import load_policy, plan_set
 

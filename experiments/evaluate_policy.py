@@ -31,6 +31,7 @@ def make_set(map_path, family, count, seed, out):
     from wta_jax.params import Params
 
     if not os.path.exists(out):
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)  # a fresh checkout has no sets folder
         params = Params().to_dict()
         write_set(out, generate_set(load_map(map_path, params), family, count, seed, params,
                                     workers=os.cpu_count() or 1))

@@ -7,8 +7,10 @@ then held fixed (``stop_gradient``). One update is :mod:`wta_jax.agents.sac`'s w
 
 * critics: :class:`~wta_jax.agents.networks.OptionQ` with :class:`~wta_jax.agents.networks.BatchRenorm`
   before each hidden activation of the head (``critic_norm``); no target critics, no Polyak step;
-* the policy and the temperature are updated every ``policy_delay`` critic steps, reading the critics
-  normalised by the minibatch's own statistics (``actor_stats``; the authors read them in inference mode);
+* the policy and the temperature are updated every ``policy_delay`` critic steps (default 1, not the
+  authors' 3: a short run has only 4 critic steps per 1,792 env steps, and the delay left its actor a third of
+  them; validation gap 19.12 against 24.45 % at the default budget), reading the critics normalised by the
+  minibatch's own statistics (``actor_stats``; the authors read them in inference mode);
 * Adam with ``beta1 = adam_b1`` (0.5, the authors' choice) for every network;
 * batch renormalisation behaves as batch normalisation for its first ``brn_warmup`` share of the run's
   critic steps (the authors use 100k steps, more than a whole short run has), then renormalises with

@@ -229,7 +229,9 @@ class CrossQConfig(SoftConfig):
     updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
                             "(1.79 M env steps) took 15.4 min on this 2-core CPU with other jobs running")
     adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
-    policy_delay: int = _f(3, "critic steps per policy and temperature step")
+    policy_delay: int = _f(1, "critic steps per policy and temperature step (the authors' 3 leaves a short run's "
+                              "actor 1,333 steps: 24.45 % validation gap at 1,000 updates against 19.12 % with 1, "
+                              "experiments/results/crossq_design_1000.md)")
     brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
                                 "batch normalisation")
     brn_momentum: float = _f(0.99, "momentum of the running statistics")
