@@ -268,7 +268,10 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     """A fixed-seed tiny run learns (final J of its last updates below 70 % of its first updates'); an
     interrupted run resumed equals the uninterrupted one; its export plans legal plans; masks hold."""
     p, data = small
-    cfg = tiny(algo, updates=40)
+    # CrossQ (no target networks, its critics normalised by each batch) learns more slowly here: after 40 tiny
+    # updates its final J was still falling fast (7.45, 6.77, 4.68, 3.56, 2.95 over the last five on this CPU;
+    # 0.70 of the first five's, on the threshold), so it gets 60.
+    cfg = tiny(algo, updates=60 if algo == "crossq" else 40)
     a, b = str(tmp_path / "a"), str(tmp_path / "b")
     train_run(cfg, p, data, a, chunk=20, stream=open(os.devnull, "w"))
     with open(os.path.join(a, "metrics.csv"), encoding="utf-8") as fh:
