@@ -119,7 +119,7 @@ def main(argv=None):
     with open(os.path.join(HERE, "results", f"{args.name}.json"), "w") as fh:
         json.dump(results, fh, indent=2)
     cmd = (f"`python experiments/baselines.py --env-steps {args.env_steps} --seeds {args.seeds} --algos "
-           f"{' '.join(args.algos)}`")
+           f"{' '.join(args.algos)}{'' if args.name == 'baselines' else ' --name ' + args.name}`")
     plural = "s" if args.seeds > 1 else ""
     lines = [f"Greedy plans (cover guard on; feasible share without it in brackets), {args.count} held-out s1 "
              f"scenarios per map, gap to the exact optimum. Every algorithm trained {args.env_steps:,} env steps per "
