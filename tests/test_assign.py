@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -277,7 +279,8 @@ def test_every_subcommand_prints_its_help(capsys):
 
 
 def test_wta_keeps_compiled_programs_in_its_cache_folder(tmp_path, monkeypatch):
-    """wta_jax.compile_cache: on in <WTA_CACHE_DIR>/xla, off with WTA_XLA_CACHE=0, a folder set for JAX kept."""
+    """wta_jax.compile_cache: on in <WTA_CACHE_DIR>/xla, off with WTA_XLA_CACHE=0, a folder set for JAX kept; set
+    through JAX's environment (wta prep draws in worker processes only while JAX is not loaded)."""
     import jax
 
     from wta_jax.compile_cache import enable_compile_cache
@@ -285,13 +288,21 @@ def test_wta_keeps_compiled_programs_in_its_cache_folder(tmp_path, monkeypatch):
     before = jax.config.jax_compilation_cache_dir
     try:
         jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
         monkeypatch.setenv("WTA_XLA_CACHE", "0")
         assert enable_compile_cache() is None and jax.config.jax_compilation_cache_dir is None
         monkeypatch.delenv("WTA_XLA_CACHE")
         monkeypatch.setenv("WTA_CACHE_DIR", str(tmp_path / "cache"))
         folder = enable_compile_cache()
         assert folder == str(tmp_path / "cache" / "xla") and os.path.isdir(folder)
-        assert jax.config.jax_compilation_cache_dir == folder
+        assert jax.config.jax_compilation_cache_dir == folder == os.environ["JAX_COMPILATION_CACHE_DIR"]
         assert enable_compile_cache(str(tmp_path / "other")) == folder  # the folder already set is kept
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+    # A fresh process: the cache is on once wta's entry point ran, and JAX was not imported for it.
+    code = ("import sys; from wta_jax.compile_cache import enable_compile_cache as e; f = e(); "
+            "print(f, 'jax' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "WTA_XLA_CACHE")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**env, "WTA_CACHE_DIR": str(tmp_path / "fresh")}).stdout.split()
+    assert out == [str(tmp_path / "fresh" / "xla"), "False"]

@@ -15,7 +15,7 @@ from wta_jax import guard
 from wta_jax.guard import disjoint_unions, endgame_units, subsets, unit_sets
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import HQ, ZH, Params
-from wta_jax.plan import Policy, greedy_batch, plan_set
+from wta_jax.plan import SEGMENTED_FROM, Policy, greedy_batch, plan_set
 from wta_jax.agents.gsppo import TrainConfig
 
 S1_TYPES = np.array([0, 1, 2, 2, 2, 3, 3])  # zh, hq, 3 zj, 2 bz
@@ -294,3 +294,14 @@ def test_guarded_reruns_pad_to_few_sizes():
     sizes = [padded_size(n) for n in range(1, 513)]
     assert all(n <= s <= max(n, 1.5 * n) for n, s in zip(range(1, 513), sizes))  # at most a third wasted
     assert len(set(sizes)) <= 2 * 9 + 1  # about twice the powers of two up to 512
+
+
+def test_segmented_guarded_rollouts_give_the_same_plans(s1_random_policy):
+    # Large batches run a guarded rollout in a few scans (static windows), small ones in one: the same plans.
+    policy, p, data = s1_random_policy
+    idx = jnp.arange(data.num_scenarios)
+    assert data.num_scenarios < SEGMENTED_FROM  # the default here is one scan
+    one = greedy_batch(policy.config, p, policy.params, data, idx, True)
+    few = greedy_batch(policy.config, p, policy.params, data, idx, True, True)
+    for a, b in zip(one, few):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

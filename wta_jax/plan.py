@@ -36,6 +36,9 @@ DEFAULT_POLICY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data"
 FORMAT = "wta-jax-policy-v3"  # v2: the later-units set; v3: the targets' short-of-coverage flag
 OLD_FORMATS = ("wta-jax-policy-v1", "wta-jax-policy-v2")
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
+# Guarded rollouts of at least this many episodes run in a few scans (rollout_policy): about twice as fast, and
+# about twice as long to compile, so smaller batches (a user's few scenarios, the tests) keep one scan.
+SEGMENTED_FROM = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,15 +116,16 @@ def sample_action(key: chex.PRNGKey, logits: chex.Array, num_paths: int, tempera
 
 def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, key: chex.PRNGKey,
                    greedy: bool, temperature: float = 1.0, sampling: str = "target",
-                   guard: bool = False) -> tuple[chex.Array, chex.Array]:
+                   guard: bool = False, segmented: bool | None = None) -> tuple[chex.Array, chex.Array]:
     """Episodes on scenarios ``index [B]`` with the policy in its own environment (the one it was trained in,
     :meth:`CommonConfig.policy_env` of the model constants ``p``): ``target, path [B, N]``.
 
     Greedy episodes take the most likely action; sampled ones draw by :func:`sample_action`. ``guard`` drops
     the actions after which the plan can no longer be feasible (:meth:`AssignmentEnv.guarded_mask`) from the
-    choice; the policy's inputs are unchanged. Guarded episodes run their steps in a few scans
-    (:func:`wta_jax.guard.step_segments`), so that the guard's exact endgame looks only at the units still to come
-    (on s1 a fifth of the work of one scan).
+    choice; the policy's inputs are unchanged. ``segmented`` (default: guarded batches of at least
+    :data:`SEGMENTED_FROM`): the steps run in a few scans (:func:`wta_jax.guard.step_segments`), so that the
+    guard's exact endgame looks only at the units still to come (on s1 a fifth of the work of one scan); the
+    plans are the same either way.
     """
     env = policy.config.policy_env(p, data)
     net = policy.network
@@ -141,19 +145,23 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
         return (states, jax.vmap(env.observe)(states), h), None
 
     carry, keys, steps = (states, obs, net.initial_carry(b)), jax.random.split(key, env.N), jnp.arange(env.N)
-    # Unguarded: one scan; guarded: a scan per run of steps that share the guard's static window.
-    for start, stop, remaining in step_segments(env.N, env.K) if guard else [(0, env.N, None)]:
+    # One scan, or (guarded) a scan per run of steps that share the guard's static window.
+    if segmented is None:
+        segmented = guard and b >= SEGMENTED_FROM
+    for start, stop, remaining in step_segments(env.N, env.K) if segmented else [(0, env.N, None)]:
         carry, _ = jax.lax.scan(functools.partial(body, remaining=remaining), carry,
                                 (keys[start:stop], steps[start:stop]))
     return carry[0].target, carry[0].path
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 5))
-def greedy_batch(policy_cfg: CommonConfig, p: Params, params, data: EnvData, index, guard: bool):
+@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6))
+def greedy_batch(policy_cfg: CommonConfig, p: Params, params, data: EnvData, index, guard: bool,
+                 segmented: bool | None = None):
     """Greedy plans ``target, path [B, N]`` of scenarios ``index [B]`` and whether each is feasible ``[B]``;
-    ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan)."""
+    ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan);
+    ``segmented``: as :func:`rollout_policy`'s."""
     t, q = rollout_policy(Policy(policy_cfg, params), p, data, index, jax.random.PRNGKey(0), greedy=True,
-                          guard=guard)
+                          guard=guard, segmented=segmented)
     return t, q, _figures(p, data, index, t[:, None], q[:, None]).feasible[:, 0]
 
 
