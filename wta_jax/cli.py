@@ -125,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    enable_compile_cache()  # wta_jax.compile_cache: a program compiled once on this machine is loaded after
+    enable_compile_cache()  # wta_jax.compile_cache: programs compiled once on this machine are loaded later
     cls, fn, _, _ = COMMANDS[args.command]
     try:
         return fn(config_from_args(cls, args), args)

@@ -201,7 +201,7 @@ class AssignmentEnv:
         sound, so it never empties the mask.
 
         ``remaining`` (optional, static: ``N - 1 - step``, :func:`wta_jax.guard.step_window`): the same mask with
-        less work (a rollout that unrolls its endgame steps passes it)."""
+        less work (a rollout that scans its steps in segments passes it, :func:`wta_jax.guard.step_segments`)."""
         mask, guarded, certified = self.guard_masks(state, certify, remaining)
         if certified is not None:
             guarded = jnp.where(jnp.any(certified), certified, guarded)
