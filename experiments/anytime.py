@@ -29,11 +29,16 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 RESULTS = os.path.join(HERE, "results")
 
-FULL = {"samples": (4, 16, 64, 256), "starts": (4, 16, 64, 256), "polish": ((16, 100), (16, 300), (64, 1000)),
-        "local": ((8, 100), (8, 400), (32, 2000)), "ga": (50, 200)}
-QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((16, 100),), "local": ((8, 100),), "ga": (20,)}
+# polish: (starts, chains, kicks) of multi-start then iterated descent; local: (chains, steps) of annealing;
+# ils: (chains, kicks) of iterated descent from the myopic plan; ga: generations.
+FULL = {"samples": (4, 16, 64, 256), "starts": (4, 16, 64, 256),
+        "polish": ((4, 8, 4), (16, 8, 8), (64, 8, 8), (64, 16, 32)),
+        "local": ((8, 100), (8, 400), (32, 2000)), "ils": ((8, 8), (8, 32), (32, 64)), "ga": (50, 200)}
+QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((4, 4, 4),), "local": ((8, 100),), "ils": ((4, 4),),
+         "ga": (20,)}
 # s4 and s5: fewer budgets, so that the reference (local search at 100 x the largest budget) fits a session.
-LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 300),), "local": ((8, 100), (8, 400)), "ga": (50,)}
+LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 8, 8), (64, 8, 32)), "local": ((8, 100), (8, 400)),
+         "ils": ((8, 8), (8, 32)), "ga": (50,)}
 
 
 def timed(fn):
@@ -54,7 +59,7 @@ def methods(budget: dict, exact_ok: bool):
     from wta_jax.plan import plan_set
     from wta_jax.solvers import solve
     from wta_jax.solvers.ga import ga_set
-    from wta_jax.solvers.search import greedy_set, local_set
+    from wta_jax.solvers.search import greedy_set, iterated_set, local_set
 
     key = jax.random.PRNGKey(0)
     out = [("policy greedy", "-", 0, lambda pol, p, d: plan_set(pol, p, d))]
@@ -62,9 +67,10 @@ def methods(budget: dict, exact_ok: bool):
         out.append(("policy best of k", f"k={k}", k, lambda pol, p, d, k=k: plan_set(pol, p, d, k, key)))
     for k in budget["starts"]:
         out.append(("policy multi-start", f"k={k}", k, lambda pol, p, d, k=k: plan_set(pol, p, d, starts=k, key=key)))
-    for k, steps in budget["polish"]:
-        out.append(("policy multi-start + polish", f"k={k}, 8x{steps}", steps,
-                    lambda pol, p, d, k=k, s=steps: plan_set(pol, p, d, starts=k, key=key, polish_steps=s)))
+    for k, chains, kicks in budget["polish"]:
+        out.append(("policy multi-start + polish", f"k={k}, {chains}x{kicks} kicks", k * chains * kicks,
+                    lambda pol, p, d, k=k, c=chains, n=kicks: plan_set(pol, p, d, starts=k, key=key, polish_kicks=n,
+                                                                       polish_chains=c)))
 
     def local(p, d, chains, steps):
         idx = jnp.arange(d.num_scenarios)
@@ -74,6 +80,15 @@ def methods(budget: dict, exact_ok: bool):
     for chains, steps in budget["local"]:
         out.append(("local search", f"{chains}x{steps}", chains * steps,
                     lambda pol, p, d, c=chains, s=steps: local(p, d, c, s)))
+
+    def ils(p, d, chains, kicks):
+        idx = jnp.arange(d.num_scenarios)
+        t, q = greedy_set(p, d, idx, True)
+        return iterated_set(p, d, idx, t, q, key, chains, kicks)
+
+    for chains, kicks in budget["ils"]:
+        out.append(("iterated descent", f"{chains}x{kicks} kicks", chains * kicks,
+                    lambda pol, p, d, c=chains, n=kicks: ils(p, d, c, n)))
 
     def ga(p, d, generations):
         idx = jnp.arange(d.num_scenarios)
@@ -115,7 +130,11 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     policy = load_policy(policy_file)
     exact_ok = d["unit_type"].shape[1] <= MAX_UNITS
     plans = {}
-    for name, label, x, fn in methods(budget, exact_ok):
+    listed = methods(budget, exact_ok)
+    current = {(name, label) for name, label, _, _ in listed}
+    # Rows of budgets (or methods) no longer listed are dropped: the table shows what this code plans.
+    doc["rows"] = [r for r in doc["rows"] if r["method"] == "reference" or (r["method"], r["budget"]) in current]
+    for name, label, x, fn in listed:
         done = next((r for r in doc["rows"] if r["method"] == name and r["budget"] == label), None)
         if done is not None and "J" in done:
             plans[(name, label)] = (np.asarray(done["J"]), np.asarray(done["feasible"]))

@@ -116,15 +116,15 @@ def test_polish_never_worsens_and_keeps_its_budget(zug_env, policy):
     t0, q0 = plan_set(policy, p, data, guard=False)
     j0, f0 = _figures(p, data, t0, q0)
     idx = jnp.arange(data.num_scenarios)
-    t, q, rounds = polish(p, data, idx, t0, q0, jax.random.PRNGKey(0), steps=50, chains=4)
-    assert rounds == 1  # a step budget: one round
+    t, q, rounds = polish(p, data, idx, t0, q0, jax.random.PRNGKey(0), kicks=4, chains=4)
+    assert rounds == 1  # a kick budget: one round
     j, f = _figures(p, data, t, q)
     assert np.all(f >= f0) and np.all(j[f0] <= j0[f0] + 1e-6)
     assert _replay_is_legal(p, data, t, q)
     # A time budget shorter than one round still runs exactly one (the first always runs), never more.
-    _, _, rounds = polish(p, data, idx, t0, q0, jax.random.PRNGKey(0), steps=50, chains=4, seconds=1e-9)
+    _, _, rounds = polish(p, data, idx, t0, q0, jax.random.PRNGKey(0), kicks=4, chains=4, seconds=1e-9)
     assert rounds == 1
-    tp, qp = plan_set(policy, p, data, polish_steps=50, polish_chains=4)
+    tp, qp = plan_set(policy, p, data, polish_kicks=4, polish_chains=4)
     jp, fp = _figures(p, data, tp, qp)
     tg, qg = plan_set(policy, p, data)
     jg, fg = _figures(p, data, tg, qg)

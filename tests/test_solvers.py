@@ -97,12 +97,64 @@ def test_heuristics_feasible_on_generated_s1_and_never_better_than_exact(s1_set)
     env_data = make_env_data(scenarios_from_set(s1_set), p)
     exact = solve("exact", p, env_data)
     assert exact.found.all()
-    for method, kw in (("greedy", {}), ("local", {"steps": 400, "chains": 8}),
+    for method, kw in (("greedy", {}), ("local", {"steps": 400, "chains": 8}), ("ils", {"chains": 4, "kicks": 4}),
                        ("ga", {"population": 32, "generations": 40})):
         res = solve(method, p, env_data, **kw)
         f = cost_set(env_data.scen, env_data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
         assert np.asarray(f.feasible).all(), method
         assert np.all(np.asarray(f.J) >= exact.optimum - 1e-5), method
+
+
+def test_move_figures_equal_a_full_evaluation_of_every_neighbour(zug_set, s1_set):
+    """Every single-unit move's J and V from the incremental form equal cost() of the moved plan, on plans
+    with units on paths that are not allowed, in a set padded in units and targets."""
+    from wta_jax.io import set_params
+    from wta_jax.model import cost, move_figures, pad_scenarios, slice_tree
+    from wta_jax.solvers.search import decode, encode
+
+    data = pad_scenarios([zug_set, s1_set])  # zug's 4 units, 3 targets padded to 7 and 4
+    p = set_params(zug_set)
+    env_data = make_env_data(scenarios_from_set(data), p)
+    n, k, l = env_data.der.c.shape[1:]
+    rng = np.random.default_rng(0)
+    assert not np.asarray(env_data.scen.unit_mask)[:len(zug_set["day"])].any(axis=0).all()  # zug's are padded
+    moves = jax.jit(lambda s, d, t, q: move_figures(s, d, p, t, q))
+    full = jax.jit(jax.vmap(jax.vmap(lambda s, d, t, q: cost(s, d, p, t, q), (None, None, 0, 0)),
+                            (None, None, 0, 0)))
+    for i in range(env_data.num_scenarios):
+        scen, der = slice_tree(env_data.scen, i), slice_tree(env_data.der, i)
+        real = np.asarray(scen.unit_mask)
+        for _ in range(2):
+            action = np.where(real, rng.integers(0, 1 + k * l, n), 0)
+            t, q = decode(jnp.asarray(action), l)
+            J, V = moves(scen, der, t, q)
+            cur = encode(t, q, l)
+            every = jnp.arange(1 + k * l)
+            tt, qq = jax.vmap(lambda u: jax.vmap(lambda a: decode(cur.at[u].set(a), l))(every))(jnp.arange(n))
+            f = full(scen, der, tt, qq)
+            np.testing.assert_allclose(np.asarray(J), np.asarray(f.J), rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(np.asarray(V), np.asarray(f.V), rtol=1e-5, atol=1e-6)
+
+
+def test_iterated_descent_never_worsens_a_plan_and_repeats_with_its_key(zug_env):
+    from wta_jax.solvers.search import iterated_set, random_set
+
+    p, env_data = zug_env
+    idx = jnp.arange(env_data.num_scenarios)
+    t0, q0 = random_set(p, env_data, idx, jax.random.PRNGKey(1), 1)
+    f0 = cost_set(env_data.scen, env_data.der, p, t0, q0)
+    t, q = iterated_set(p, env_data, idx, t0, q0, jax.random.PRNGKey(2), 4, 6)
+    f = cost_set(env_data.scen, env_data.der, p, t, q)
+    assert np.all(np.asarray(f.feasible) >= np.asarray(f0.feasible))
+    both = np.asarray(f.feasible) & np.asarray(f0.feasible)
+    assert np.all(np.asarray(f.J)[both] <= np.asarray(f0.J)[both] + 1e-6)
+    assigned = np.asarray(t) >= 0
+    allowed = np.asarray(env_data.der.allowed)
+    s_i, u_i = np.nonzero(assigned)
+    assert allowed[s_i, u_i, np.asarray(t)[assigned], np.asarray(q)[assigned]].all()  # only legal moves
+    t2, q2 = iterated_set(p, env_data, idx, t0, q0, jax.random.PRNGKey(2), 4, 6)
+    np.testing.assert_array_equal(np.asarray(t), np.asarray(t2))
+    np.testing.assert_array_equal(np.asarray(q), np.asarray(q2))
 
 
 def test_heuristics_run_at_least_one_round_and_more_only_while_time_is_left(zug_env, monkeypatch):

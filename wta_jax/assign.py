@@ -1,7 +1,8 @@
 """From a map and a user's forces to a plan in a folder (``wta assign``): the whole pipeline for one situation.
 
     FORCES.json + map -> preprocessing (paths and metrics, once) -> a one-scenario set (scenario.npz)
-      -> a solver: exact, the policy (multi-start greedy over unit orders, then local search in the time left),
+      -> a solver: exact, the policy (multi-start greedy over unit orders, then iterated descent in the time
+         left),
          or local search
       -> plan.json (the plan, every figure of MODEL.md section 4, the groups), plan.geojson, plan.png, plan.md
 
@@ -104,11 +105,11 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
     target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), starts=cfg.starts)
     detail = (f"best of greedy plans in {cfg.starts} unit orders (the first guarded)"
               + (f" and {cfg.samples} samples" if cfg.samples else "") + f", {time.perf_counter() - t0:.2f} s")
-    if cfg.time_limit is not None:  # rounds of wta solve's local search (32 x 2000) while time is left
+    if cfg.time_limit is not None:  # rounds of iterated descent (32 chains x 16 kicks) while time is left
         target, path, rounds = polish(params, env_data, jnp.arange(1), target, path, jax.random.PRNGKey(cfg.seed + 1),
-                                      steps=2000, chains=32, seconds=cfg.time_limit - (time.perf_counter() - t0),
-                                      t_hi=0.05, t_lo=5e-4, min_rounds=0)
-        detail += f"; then {rounds} round(s) of local search from its best plan within {cfg.time_limit:g} s"
+                                      kicks=16, chains=32, seconds=cfg.time_limit - (time.perf_counter() - t0),
+                                      min_rounds=0)
+        detail += f"; then {rounds} round(s) of iterated descent from its best plan within {cfg.time_limit:g} s"
     return np.asarray(target), np.asarray(path), "policy", detail
 
 

@@ -70,13 +70,14 @@ def cmd_eval(cfg: EvalConfig, args: argparse.Namespace) -> int:
 @dataclasses.dataclass(frozen=True)
 class SolveConfig:
     set: str = _f("scenarios.npz", "scenario set (.npz)")
-    method: str = _f("local", "solver", ["exact", "ga", "greedy", "local", "random"])
+    method: str = _f("local", "solver", ["exact", "ga", "greedy", "ils", "local", "random"])
     out: str = _f("plans.json", "output plan file (JSON)")
     seed: int = _f(0, "random seed (ga, local, random)")
-    time_limit: float | None = _f(None, "seconds per scenario for the heuristics (local, ga run in rounds)")
+    time_limit: float | None = _f(None, "seconds per scenario for the heuristics (local, ils, ga run in rounds)")
     samples: int = _f(1, "random: best of this many rollouts")
-    chains: int = _f(32, "local: parallel annealing chains")
+    chains: int = _f(32, "local, ils: parallel annealing / iterated-descent chains")
     steps: int = _f(2000, "local: annealing steps per round")
+    kicks: int = _f(32, "ils: kicks per chain per round (each moves 4 units, then descends)")
     population: int = _f(128, "ga: population")
     generations: int = _f(200, "ga: generations per round")
 
@@ -93,7 +94,8 @@ def cmd_solve(cfg: SolveConfig, args: argparse.Namespace) -> int:
     params = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), params)
     res = solve(cfg.method, params, env_data, seed=cfg.seed, time_limit=cfg.time_limit, samples=cfg.samples,
-                chains=cfg.chains, steps=cfg.steps, population=cfg.population, generations=cfg.generations)
+                chains=cfg.chains, steps=cfg.steps, population=cfg.population, generations=cfg.generations,
+                kicks=cfg.kicks)
     write_plans(cfg.out, arrays_to_plans(res.target, res.path))
     s = len(res.found)
     missing = np.flatnonzero(~res.found)
@@ -109,7 +111,7 @@ def cmd_solve(cfg: SolveConfig, args: argparse.Namespace) -> int:
 
 
 COMMANDS["eval"] = (EvalConfig, cmd_eval, "score plans: J, T, M, S, De, V, feasible, path length, makespan", False)
-COMMANDS["solve"] = (SolveConfig, cmd_solve, "plan with exact, ga, greedy, local or random", False)
+COMMANDS["solve"] = (SolveConfig, cmd_solve, "plan with exact, ga, greedy, ils, local or random", False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,9 +293,9 @@ class PlanConfig:
                             "within types only", ["any", "type"])
     polish: float | None = _f(None, "seconds per scenario of local search from the best plan (batched; rounds "
                                     "while time is left, at least one)")
-    polish_steps: int = _f(0, "annealing steps per round of polishing (one round unless --polish; 0: 300 when "
-                              "--polish is given)")
-    polish_chains: int = _f(8, "annealing chains per scenario when polishing")
+    polish_kicks: int = _f(0, "kicks per chain in a round of polishing (iterated descent; one round unless "
+                              "--polish; 0: 8 when --polish is given)")
+    polish_chains: int = _f(8, "iterated-descent chains per scenario when polishing")
 
 
 def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
@@ -316,7 +318,7 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     target, path = plan_set(policy, p, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), repair=cfg.repair,
                             temperature=cfg.temperature, sampling=cfg.sampling, guard=cfg.guard, starts=cfg.starts,
-                            orders=cfg.orders, polish_steps=cfg.polish_steps or (300 if cfg.polish else 0),
+                            orders=cfg.orders, polish_kicks=cfg.polish_kicks,
                             polish_seconds=cfg.polish, polish_chains=cfg.polish_chains,
                             sample_seconds=cfg.sample_seconds)
     dt = time.perf_counter() - t0
@@ -326,7 +328,7 @@ def cmd_plan(cfg: PlanConfig, args: argparse.Namespace) -> int:
     how = "greedy" if cfg.samples == 0 else f"best of {cfg.samples} samples"
     how += f", {cfg.starts} unit orders" if cfg.starts > 1 else ""
     how += f", rounds for {cfg.sample_seconds:g} s per scenario" if cfg.sample_seconds else ""
-    how += ", polished" if cfg.polish or cfg.polish_steps else ""
+    how += ", polished" if cfg.polish or cfg.polish_kicks else ""
     print(f"planned {s} scenarios ({how}) in "
           f"{dt:.2f} s, {1000 * dt / s:.2f} ms per scenario (compile included); mean J "
           f"{float(np.mean(fig.J)):.4f}, feasible {float(np.mean(fig.feasible)):.1%}; wrote {cfg.out}")

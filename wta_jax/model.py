@@ -236,6 +236,54 @@ def cost(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex
     return figures_from_groups(scen, der, group_stats(scen, der, target, path), p)
 
 
+def move_figures(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex.Array
+                 ) -> tuple[chex.Array, chex.Array]:
+    """``J`` and ``V`` of every plan one move away from ``target, path [N]``: unit ``i`` re-assigned to action
+    ``a`` (0 reserve, ``1 + k L + l`` target ``k`` by path ``l``), the other units unchanged: ``J, V [N, 1 + K L]``.
+
+    The same figures as :func:`cost` of each neighbour (equal up to float rounding; tested), in ``O(N^2 K + N K L)``
+    instead of a full evaluation per neighbour: ``J`` is a constant plus a sum of per-target terms, so the plan
+    with unit ``i`` moved is the plan with ``i`` in reserve (``N`` evaluations) with target ``k``'s term
+    replaced by that of its group plus ``i`` on path ``l``. Moves onto paths that are not allowed count their unit
+    as a violation, as :func:`cost` does.
+    """
+    n, k, l = der.c.shape
+    tm = scen.target_mask.astype(jnp.float32)
+    b = p.beta
+    without = jnp.where(jnp.eye(n, dtype=bool), -1, target[None, :])  # [N, N]: plan i has unit i in reserve
+    g = jax.vmap(lambda t: group_stats(scen, der, t, path))(without)  # fields [N, K] (bad [N])
+    f = jax.vmap(lambda gg: figures_from_groups(scen, der, gg, p))(g)  # [N]
+
+    def term(gr, tt):
+        """Target ``j``'s share of ``J`` and of ``V``: section 4's sums, split per target."""
+        share = (b[0] * tt.t / der.T0 + b[1] * gr.Msum / der.M0 + b[2] * (gr.raw - p.eta * tt.over) / der.S0
+                 + b[3] * gr.Desum / der.De0)
+        return share, tt.V
+
+    zs = scen.target_fp
+    j0, v0 = term(g, target_terms(g, zs[None, :], p))  # [N, K]
+    ut = scen.unit_type
+    one = lambda x: x[:, None, None]  # noqa: E731  [N] -> [N, 1, 1]
+    lift = lambda x: x[:, :, None]  # noqa: E731  [N, K] -> [N, K, 1]
+    added = g.replace(raw=lift(g.raw) + one(der.Z), n_units=lift(g.n_units) + 1.0,
+                      hqnum=lift(g.hqnum) + one((ut == HQ).astype(jnp.float32)),
+                      zhnum=lift(g.zhnum) + one((ut == ZH).astype(jnp.float32)),
+                      bznum=lift(g.bznum) + one((ut == BZ).astype(jnp.float32)),
+                      cmax=jnp.maximum(lift(g.cmax), der.c), webmax=jnp.maximum(lift(g.webmax), der.web),
+                      Msum=lift(g.Msum) + der.m, Desum=lift(g.Desum) + der.de,
+                      dis_sum=lift(g.dis_sum) + scen.dis)
+    j1, v1 = term(added, target_terms(added, zs[None, :, None], p))  # [N, K, L]
+    w = tm[None, :, None]
+    dJ = w * (j1 - lift(j0))
+    dV = w * (v1 - lift(v0)) + (~der.allowed).astype(jnp.float32)
+    real = scen.unit_mask[:, None, None]  # a padding unit counts nowhere, wherever it is sent
+    dJ, dV = jnp.where(real, dJ, 0.0), jnp.where(real, dV, 0.0)
+    J = f.J[:, None, None] + dJ + p.lam * dV
+    V = f.V[:, None, None] + dV
+    return (jnp.concatenate([f.J[:, None], J.reshape(n, -1)], 1),
+            jnp.concatenate([f.V[:, None], V.reshape(n, -1)], 1))
+
+
 def score_plans(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex.Array) -> Figures:
     """Many plans of one scenario: ``target, path [P, N]`` -> figures ``[P]``."""
     return jax.vmap(cost, (None, None, None, 0, 0))(scen, der, p, target, path)

@@ -317,28 +317,31 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
 
 
-# Polishing starts near an optimum: annealing from a low temperature (s1, 16 starts then 8 x 300: 0.43 % at
-# t_hi 0.01, 0.45-0.48 % at 0.03 / 0.003).
-POLISH_T_HI, POLISH_T_LO = 0.01, 5e-4
+# Polishing: iterated descent (wta_jax.solvers.search.iterated_descent). Chosen on the validation set
+# valid_s1_256_555 (16 starts, then 8 chains x 8 kicks): kicks of 2 / 3 / 4 / 6 units 0.25 / 0.11 / 0.06 /
+# 0.04 % (annealing from a low temperature, 8 x 300: 0.42 %); on s2 (valid_s2_128_555) 0.66 / 0.54 / 0.43 % for
+# 3 / 4 / 6 at 13-23 ms: 4 is the default, the larger kicks cost more time on larger forces.
+POLISH_CHAINS, POLISH_KICKS, POLISH_KICK = 8, 8, 4
 
 
 def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path: chex.Array, key: chex.PRNGKey,
-           steps: int = 300, chains: int = 8, seconds: float | None = None, t_hi: float = POLISH_T_HI,
-           t_lo: float = POLISH_T_LO, min_rounds: int = 1) -> tuple[np.ndarray, np.ndarray, int]:
-    """Local search (:func:`wta_jax.solvers.search.local_set`: ``chains`` annealing chains of ``steps`` moves,
-    then best-improvement descent) from the plans ``target, path [B, N]`` of scenarios ``index [B]``, batched.
+           kicks: int = POLISH_KICKS, chains: int = POLISH_CHAINS, seconds: float | None = None,
+           kick: int = POLISH_KICK, min_rounds: int = 1) -> tuple[np.ndarray, np.ndarray, int]:
+    """Local search from the plans ``target, path [B, N]`` of scenarios ``index [B]``, batched: iterated descent
+    (:func:`wta_jax.solvers.search.iterated_set`: ``chains`` chains of ``kicks`` kicks of ``kick`` units,
+    each followed by single-move descent).
 
     One round with ``seconds=None``; else rounds from the best plan so far while the time left of ``seconds``
     (for the whole batch) exceeds the last round's (the first ``min_rounds`` always run). A round never returns a
-    plan worse than its start: it keeps the start unless it found a better feasible plan, and descent only
-    improves. Returns ``(target, path, rounds)``.
+    plan worse than its start: it keeps the start unless it found a better one (feasible first, then lower
+    ``J``). Returns ``(target, path, rounds)``.
     """
-    from wta_jax.solvers.search import local_set
+    from wta_jax.solvers.search import iterated_set
 
     def step(_, state):
         t, q, key = state
         key, k = jax.random.split(key)
-        return (*local_set(p, data, index, jnp.asarray(t), jnp.asarray(q), k, chains, steps, t_hi, t_lo), key)
+        return (*iterated_set(p, data, index, jnp.asarray(t), jnp.asarray(q), k, chains, kicks, kick), key)
 
     (target, path, _), rounds = while_time_left(step, (target, path, key), seconds, min_rounds)
     return np.asarray(target), np.asarray(path), rounds
@@ -352,7 +355,7 @@ def _per_batch(seconds: float | None, index: chex.Array) -> float | None:
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
              batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
              sampling: str = "target", guard: bool = True, starts: int = 1, orders: str = "any",
-             polish_steps: int = 0, polish_seconds: float | None = None, polish_chains: int = 8,
+             polish_kicks: int = 0, polish_seconds: float | None = None, polish_chains: int = POLISH_CHAINS,
              sample_seconds: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
@@ -364,8 +367,9 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
 
     ``starts > 1`` (multi-start): also greedy plans in ``starts - 1`` other unit orders per scenario
     (:func:`unit_orders`, ``orders``: ``"type"`` or ``"any"``), keeping the best; with ``samples`` too, each
-    sampled rollout then runs in a random order. ``polish_steps`` / ``polish_seconds`` (per scenario): local
-    search from the best plan so far (:func:`polish`). Each stage keeps the best plan of the ones before, so
+    sampled rollout then runs in a random order. ``polish_kicks`` (kicks per chain, one round) /
+    ``polish_seconds`` (per scenario, rounds while time is left): local search from the best plan so far
+    (:func:`polish`). Each stage keeps the best plan of the ones before, so
     none makes a plan worse. ``sample_seconds`` (per scenario, batched): rounds of the multi-start and sampling
     stages (``starts - 1`` new unit orders, then ``samples`` new rollouts) while the time is left, at least one
     (:func:`while_time_left`); without it, one round.
@@ -383,9 +387,9 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
         raise ValueError(f"unknown sampling {sampling!r}; choose one of {', '.join(SAMPLING)}")
     if orders not in ORDERS:
         raise ValueError(f"unknown unit orders {orders!r}; choose one of {', '.join(ORDERS)}")
-    if starts < 1 or samples < 0 or polish_steps < 0 or polish_chains < 1:
-        raise ValueError(f"starts >= 1, samples >= 0, polish_steps >= 0 and polish_chains >= 1 are needed; got "
-                         f"{starts}, {samples}, {polish_steps}, {polish_chains}")
+    if starts < 1 or samples < 0 or polish_kicks < 0 or polish_chains < 1:
+        raise ValueError(f"starts >= 1, samples >= 0, polish_kicks >= 0 and polish_chains >= 1 are needed; got "
+                         f"{starts}, {samples}, {polish_kicks}, {polish_chains}")
     if polish_seconds is not None and not polish_seconds > 0:
         raise ValueError(f"the polish time must be positive, not {polish_seconds}")
     if sample_seconds is not None and not sample_seconds > 0:
@@ -423,9 +427,9 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
 
         if starts > 1 or samples:
             (t, q), _ = while_time_left(draw, (t, q), _per_batch(sample_seconds, idx))
-        if polish_steps or polish_seconds:
-            t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(k, 2), polish_steps or 300, polish_chains,
-                             _per_batch(polish_seconds, idx))
+        if polish_kicks or polish_seconds:
+            t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(k, 2), polish_kicks or POLISH_KICKS,
+                             polish_chains, _per_batch(polish_seconds, idx))
         if repair:
             t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
         ts.append(np.asarray(t))

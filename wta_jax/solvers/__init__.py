@@ -1,4 +1,4 @@
-"""Solvers: ``exact``, ``ga``, ``greedy``, ``local``, ``random``. One entry point, :func:`solve`.
+"""Solvers: ``exact``, ``ga``, ``greedy``, ``ils``, ``local``, ``random``. One entry point, :func:`solve`.
 
 Every solver returns one plan per scenario (``target [S, N]``, ``path [S, N]``); the heuristics return a
 feasible plan whenever they find one, ``exact`` returns the optimum or marks the scenario as having none.
@@ -19,7 +19,7 @@ from wta_jax.params import Params
 from wta_jax.rounds import while_time_left
 from wta_jax.solvers.exact import MAX_UNITS, TooLargeError, solve_exact
 
-METHODS = ("exact", "ga", "greedy", "local", "random")
+METHODS = ("exact", "ga", "greedy", "ils", "local", "random")
 
 
 @dataclasses.dataclass
@@ -40,10 +40,12 @@ def _numpy_scenario(data: EnvData, s: int) -> dict:
 
 def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: float | None = None,
           samples: int = 1, chains: int = 32, steps: int = 2000, population: int = 128,
-          generations: int = 200, batch: int = 256, progress: str | None = None) -> SolveResult:
+          generations: int = 200, batch: int = 256, progress: str | None = None, kicks: int = 32) -> SolveResult:
     """Solve every scenario of ``data`` with ``method``.
 
-    ``time_limit`` (seconds per scenario) bounds the heuristics: ``local`` and ``ga`` run in rounds, each
+    The heuristics start from the myopic greedy plan (repaired): ``local`` anneals (``chains`` x ``steps``, then
+    descent), ``ils`` runs iterated descent (``chains`` x ``kicks``), ``ga`` evolves a population.
+    ``time_limit`` (seconds per scenario) bounds them: ``local``, ``ils`` and ``ga`` run in rounds, each
     from the best plans so far, while the batch's time left exceeds the last round's
     (:func:`wta_jax.rounds.while_time_left`); at least one round. ``progress``: a label for a progress line on
     stderr while ``exact`` works through the scenarios (default: none).
@@ -75,7 +77,7 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
                 bar.update()
         return SolveResult(target, path, found, (time.perf_counter() - t0) / s_count, opt)
     from wta_jax.solvers.ga import ga_set
-    from wta_jax.solvers.search import greedy_set, local_set, random_set
+    from wta_jax.solvers.search import greedy_set, iterated_set, local_set, random_set
 
     key = jax.random.PRNGKey(seed)
     ts, qs = [], []
@@ -87,12 +89,14 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
             t, q = random_set(p, data, idx, k1, samples)
         else:
             t, q = greedy_set(p, data, idx, True)
-            if method in ("local", "ga"):
+            if method in ("local", "ils", "ga"):
                 def search(_, state):
                     t, q, key = state
                     key, k2 = jax.random.split(key)
                     if method == "local":
                         return (*local_set(p, data, idx, t, q, k2, chains, steps), key)
+                    if method == "ils":
+                        return (*iterated_set(p, data, idx, t, q, k2, chains, kicks), key)
                     return (*ga_set(p, data, idx, t, q, k2, population, generations), key)
 
                 (t, q, key), _ = while_time_left(search, (t, q, key), budget)

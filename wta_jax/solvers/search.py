@@ -1,4 +1,5 @@
-"""Heuristics in JAX, vmapped over the scenarios of a set: greedy, random, repair, descent and annealing.
+"""Heuristics in JAX, vmapped over the scenarios of a set: greedy, random, repair, descent, iterated descent
+and annealing.
 
 All of them score plans with :func:`wta_jax.model.cost` (many plans per call), so the one definition of ``J``
 decides everything. A plan is ``target [N]`` (-1 reserve) and ``path [N]``.
@@ -12,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from wta_jax.env import AssignmentEnv, EnvData
-from wta_jax.model import Derived, Scenario, cost
+from wta_jax.model import Derived, Scenario, cost, move_figures
 from wta_jax.params import Params
 
 REPAIR_WEIGHT = 1e4  # while repairing, a unit of violation outweighs any achievable change of J
@@ -54,59 +55,80 @@ def encode(target: chex.Array, path: chex.Array, L: int) -> chex.Array:
     return jnp.where(target >= 0, 1 + target * L + path, 0).astype(jnp.int32)
 
 
-def _energy(scen, der, p, target, path):
-    f = cost(scen, der, p, target, path)
-    return f.J + REPAIR_WEIGHT * f.V, f
-
-
 def descent(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: chex.Array, repair: bool = False,
             max_iters: int = 200) -> tuple[chex.Array, chex.Array]:
-    """Best-improvement local search over single-unit moves (every unit, every legal action).
+    """Best-improvement local search over single-unit moves (every unit, every legal action), each step scoring
+    the whole neighbourhood at once (:func:`wta_jax.model.move_figures`).
 
     Moves are ranked by violation first, then ``J``, so a feasible plan stays feasible and an infeasible one is
     repaired where a sequence of single moves can. ``repair=True`` stops as soon as the plan is feasible.
     """
     n, k, l = der.c.shape
     legal = legal_actions(scen, der)
-    acts = jnp.arange(1 + k * l)
-
-    def neighbours(plan):
-        t, q = plan
-        cur = encode(t, q, l)
-
-        def one(i, a):
-            tt, qq = decode(cur.at[i].set(a), l)
-            return _energy(scen, der, p, tt, qq)[0]
-
-        e = jax.vmap(lambda i: jax.vmap(lambda a: one(i, a))(acts))(jnp.arange(n))  # [N, A]
-        return jnp.where(legal, e, jnp.inf), cur
 
     def cond(c):
-        it, plan, e, improved = c
+        it, plan, improved = c
         return (it < max_iters) & improved
 
     def body(c):
-        it, plan, e, _ = c
-        en, cur = neighbours(plan)
-        flat = jnp.argmin(en)
-        i, a = flat // en.shape[1], flat % en.shape[1]
-        better = en.reshape(-1)[flat] < e - 1e-7
+        it, (t, q), _ = c
+        J, V = move_figures(scen, der, p, t, q)
+        en = J + REPAIR_WEIGHT * V  # [N, A]
+        cur = encode(t, q, l)
+        # A move's gain against its own row's "stay" entry: both share that row's base, so rounding cancels.
+        stay = jnp.take_along_axis(en, cur[:, None], 1)
+        gain = jnp.where(legal, stay - en, -jnp.inf)
+        flat = jnp.argmax(gain)
+        i, a = flat // gain.shape[1], flat % gain.shape[1]
+        better = gain.reshape(-1)[flat] > 1e-6 * jnp.maximum(1.0, jnp.abs(stay[i, 0]))
         newt, newq = decode(cur.at[i].set(a), l)
-        t, q = plan
-        plan = (jnp.where(better, newt, t), jnp.where(better, newq, q))
-        e_new = jnp.where(better, en.reshape(-1)[flat], e)
+        t, q = jnp.where(better, newt, t), jnp.where(better, newq, q)
         if repair:
-            f = cost(scen, der, p, *plan)
-            better = better & ~f.feasible
-        return it + 1, plan, e_new, better
+            better = better & ~cost(scen, der, p, t, q).feasible
+        return it + 1, (t, q), better
 
-    e0 = _energy(scen, der, p, target, path)[0]
-    if repair:
-        go = ~cost(scen, der, p, target, path).feasible
-    else:
-        go = jnp.asarray(True)
-    _, plan, _, _ = jax.lax.while_loop(cond, body, (0, (target, path), e0, go))
+    go = ~cost(scen, der, p, target, path).feasible if repair else jnp.asarray(True)
+    _, plan, _ = jax.lax.while_loop(cond, body, (0, (target, path), go))
     return plan
+
+
+def iterated_descent(scen: Scenario, der: Derived, p: Params, key: chex.PRNGKey, target: chex.Array,
+                     path: chex.Array, chains: int = 8, kicks: int = 8, kick: int = 3
+                     ) -> tuple[chex.Array, chex.Array, chex.Array]:
+    """Iterated local search (Lourenco et al. 2003) from one plan: descent to a local optimum, then ``chains``
+    parallel chains, each ``kicks`` times: send ``kick`` random units to random legal actions, descend again
+    (:func:`descent`, at most ``4 N`` moves) and keep the result where it is better (violation first, then
+    ``J``). A kick moves several units at once, which single-move descent cannot; the descent that follows
+    repairs what the kick broke. Near an optimum (the policy's plans) this closes most of the gap in a few kicks.
+
+    Returns the best plan of the chains and its energy ``(target, path, J + REPAIR_WEIGHT V)``.
+    """
+    n, k, l = der.c.shape
+    legal = legal_actions(scen, der)
+    real = jnp.where(scen.unit_mask, 0.0, -jnp.inf)
+
+    def energy(t, q):
+        f = cost(scen, der, p, t, q)
+        return f.J + REPAIR_WEIGHT * f.V
+
+    t0, q0 = descent(scen, der, p, target, path)
+
+    def chain(kc):
+        def body(_, c):
+            kc, t, q, e = c
+            kc, ku, ka = jax.random.split(kc, 3)
+            units = jax.random.categorical(ku, real, shape=(kick,))
+            acts = jax.random.categorical(ka, jnp.where(legal[units], 0.0, -jnp.inf))  # [kick]
+            nt, nq = descent(scen, der, p, *decode(encode(t, q, l).at[units].set(acts), l), max_iters=4 * n)
+            en = energy(nt, nq)
+            keep = en < e
+            return kc, jnp.where(keep, nt, t), jnp.where(keep, nq, q), jnp.where(keep, en, e)
+
+        return jax.lax.fori_loop(0, kicks, body, (kc, t0, q0, energy(t0, q0)))[1:]
+
+    ts, qs, es = jax.vmap(chain)(jax.random.split(key, chains))
+    w = jnp.argmin(es)
+    return ts[w], qs[w], es[w]
 
 
 def anneal(scen: Scenario, der: Derived, p: Params, key: chex.PRNGKey, target: chex.Array, path: chex.Array,
@@ -202,6 +224,22 @@ def local_set(p: Params, data: EnvData, indices: chex.Array, target: chex.Array,
         use = bj < jnp.where(f0.feasible, f0.J, jnp.inf)
         t, q = jnp.where(use, bt, t0), jnp.where(use, bq, q0)
         return descent(scen, der, p, t, q, repair=False)
+
+    return jax.vmap(one)(indices, target, path, jax.random.split(key, indices.shape[0]))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 6, 7, 8))
+def iterated_set(p: Params, data: EnvData, indices: chex.Array, target: chex.Array, path: chex.Array,
+                 key: chex.PRNGKey, chains: int = 8, kicks: int = 8, kick: int = 3):
+    """:func:`iterated_descent` from the given plans ``target, path [B, N]`` of scenarios ``indices [B]``;
+    a scenario keeps its start plan unless a better one (feasible first, then lower ``J``) was found."""
+
+    def one(i, t0, q0, kk):
+        scen, der = _at(data.scen, i), _at(data.der, i)
+        t, q, _ = iterated_descent(scen, der, p, kk, t0, q0, chains, kicks, kick)
+        f0, f = cost(scen, der, p, t0, q0), cost(scen, der, p, t, q)
+        use = (f.feasible & ~f0.feasible) | ((f.feasible == f0.feasible) & (f.J < f0.J))
+        return jnp.where(use, t, t0), jnp.where(use, q, q0)
 
     return jax.vmap(one)(indices, target, path, jax.random.split(key, indices.shape[0]))
 
