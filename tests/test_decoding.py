@@ -99,7 +99,7 @@ def test_multi_start_plans_are_legal_and_never_worse_than_greedy(zug_env, policy
     p, data = zug_env
     t1, q1 = plan_set(policy, p, data)
     j1, f1 = _figures(p, data, t1, q1)
-    for kw in (dict(starts=6, orders="any"), dict(starts=6, orders="type"), dict(starts=4, samples=4)):
+    for kw in (dict(starts=6, orders="any"), dict(starts=6, orders="type"), dict(starts=6, samples=4)):
         t, q = plan_set(policy, p, data, key=jax.random.PRNGKey(3), **kw)
         j, f = _figures(p, data, t, q)
         assert _replay_is_legal(p, data, t, q)

@@ -71,25 +71,49 @@ def test_saturated_share_and_norms():
 
 def test_gsppo_logs_the_diagnostics_every_update(zug_env):
     p, data = zug_env
-    for algo in ("gsppo", "ppo"):
-        cfg = TrainConfig(algo=algo, num_envs=16, updates=2, num_steps=14, seq_len=7, num_minibatches=2,
-                          update_epochs=1, hidden=16)
-        runner, m = jax.jit(gsppo.make_train(cfg, p))(jax.random.PRNGKey(0), data)
-        for col in D.COLUMNS:
-            x = np.asarray(m[col])
-            assert x.shape == (2,) and np.isfinite(x).all(), col
-            if col.startswith(("dormant_", "saturated_")):
-                assert ((0 <= x) & (x <= 1)).all(), (col, x)
-        assert ((1 <= np.asarray(m["srank_context"])) & (np.asarray(m["srank_context"]) <= 16)).all()
-        assert (np.asarray(m["change_encoder"]) > 0).all() and (np.asarray(m["grad_norm"]) > 0).all()
-        if algo == "ppo":  # a feed-forward network has no GRU to saturate
-            np.testing.assert_array_equal(np.asarray(m["saturated_gru"]), 0.0)
-            continue
-        # They only read the update: without them the run is the same, and their columns are NaN.
-        off = dataclasses.replace(cfg, diagnostics=False)
-        runner_off, m_off = jax.jit(gsppo.make_train(off, p))(jax.random.PRNGKey(0), data)
-        for x, y in zip(jax.tree_util.tree_leaves(runner.params), jax.tree_util.tree_leaves(runner_off.params)):
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-        for col in ("mean_final_J", "entropy", "value_loss"):
-            np.testing.assert_array_equal(np.asarray(m[col]), np.asarray(m_off[col]))
-        assert np.isnan(np.asarray(m_off["dormant_unit"])).all()
+    cfg = TrainConfig(algo="gsppo", num_envs=16, updates=2, num_steps=14, seq_len=7, num_minibatches=2,
+                      update_epochs=1, hidden=16)
+    runner, m = jax.jit(gsppo.make_train(cfg, p))(jax.random.PRNGKey(0), data)
+    for col in D.COLUMNS:
+        x = np.asarray(m[col])
+        assert x.shape == (2,) and np.isfinite(x).all(), col
+        if col.startswith(("dormant_", "saturated_")):
+            assert ((0 <= x) & (x <= 1)).all(), (col, x)
+    assert ((1 <= np.asarray(m["srank_context"])) & (np.asarray(m["srank_context"]) <= 16)).all()
+    assert (np.asarray(m["change_encoder"]) > 0).all() and (np.asarray(m["grad_norm"]) > 0).all()
+    # They only read the update: without them the run is the same, and their columns are NaN.
+    off = dataclasses.replace(cfg, diagnostics=False)
+    runner_off, m_off = jax.jit(gsppo.make_train(off, p))(jax.random.PRNGKey(0), data)
+    for x, y in zip(jax.tree_util.tree_leaves(runner.params), jax.tree_util.tree_leaves(runner_off.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for col in ("mean_final_J", "entropy", "value_loss"):
+        np.testing.assert_array_equal(np.asarray(m[col]), np.asarray(m_off[col]))
+    assert np.isnan(np.asarray(m_off["dormant_unit"])).all()
+
+
+def test_a_feed_forward_network_has_no_gru_to_saturate(zug_env):
+    """PPO's layers, read as GSPPO's training reads them (one forward pass on a batch of observations): every
+    column finite, the GRU's saturation 0. (The training program is the same code for every variant; compiling
+    PPO's whole program here would cost a minute for this one line.)"""
+    p, data = zug_env
+    for algo, recurrent in (("ppo", False),):  # GSPPO's are the training test's
+        cfg = TrainConfig(algo=algo, num_envs=16, hidden=16)
+        net, env = cfg.network(), cfg.policy_env(p, data)
+
+        @jax.jit
+        def read(key):
+            states, obs = jax.vmap(env.reset)(jax.random.split(key, 16))
+            first = jnp.ones((16,), bool)
+            params = net.init(jax.random.PRNGKey(0), net.initial_carry(16), obs, first)
+            # Half-way through the episodes, so the GRU has a state to saturate.
+            h, logits, _ = net.apply(params, net.initial_carry(16), obs, first)
+            states, _, _, _ = jax.vmap(env.step_state)(states, jnp.argmax(logits, -1))
+            obs = jax.vmap(env.observe)(states)
+            _, inter = net.apply(params, h, obs, jnp.zeros((16,), bool), mutable=["intermediates"])
+            return D.layer_diagnostics(inter["intermediates"], obs, cfg.recurrent)
+
+        out = read(jax.random.PRNGKey(1))
+        assert cfg.recurrent == recurrent
+        assert all(np.isfinite(float(v)) for v in out.values()), out
+        if not recurrent:
+            assert float(out["saturated_gru"]) == 0.0

@@ -36,6 +36,7 @@ DEFAULT_POLICY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data"
 FORMAT = "wta-jax-policy-v3"  # v2: the later-units set; v3: the targets' short-of-coverage flag
 OLD_FORMATS = ("wta-jax-policy-v1", "wta-jax-policy-v2")
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
+POLISH_BATCH = 256  # scenarios per compiled polishing (or repair) call
 # Guarded rollouts of at least this many episodes run in a few scans (rollout_policy): about twice as fast, and
 # about twice as long to compile, so smaller batches (a user's few scenarios, the tests) keep one scan.
 SEGMENTED_FROM = 64
@@ -427,11 +428,18 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
 
         if starts > 1 or samples:
             (t, q), _ = while_time_left(draw, (t, q), _per_batch(sample_seconds, idx))
+        ts.append(np.asarray(t))
+        qs.append(np.asarray(q))
+    target, path = np.concatenate(ts), np.concatenate(qs)
+    # Polish and repair work on one plan per scenario: batches of their own, larger than the rollouts' (the
+    # rollouts' batch shrinks with the plans drawn per scenario; 8 s1 scenarios with 64 starts).
+    for start in range(0, s, POLISH_BATCH):
+        idx = jnp.arange(start, min(start + POLISH_BATCH, s))
+        t, q = target[start:start + POLISH_BATCH], path[start:start + POLISH_BATCH]
         if polish_kicks or polish_seconds:
-            t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(k, 2), polish_kicks or POLISH_KICKS,
+            t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(key, start), polish_kicks or POLISH_KICKS,
                              polish_chains, _per_batch(polish_seconds, idx))
         if repair:
             t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
-        ts.append(np.asarray(t))
-        qs.append(np.asarray(q))
-    return np.concatenate(ts), np.concatenate(qs)
+        target[start:start + POLISH_BATCH], path[start:start + POLISH_BATCH] = np.asarray(t), np.asarray(q)
+    return target, path
