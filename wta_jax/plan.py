@@ -318,10 +318,10 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
 
 
-# Polishing: iterated descent (wta_jax.solvers.search.iterated_descent). Chosen on the validation set
-# valid_s1_256_555 (16 starts, then 8 chains x 8 kicks): kicks of 2 / 3 / 4 / 6 units 0.25 / 0.11 / 0.06 /
-# 0.04 % (annealing from a low temperature, 8 x 300: 0.42 %); on s2 (valid_s2_128_555) 0.66 / 0.54 / 0.43 % for
-# 3 / 4 / 6 at 13-23 ms: 4 is the default, the larger kicks cost more time on larger forces.
+# Polishing: iterated descent (wta_jax.solvers.search.iterated_descent), tuned on validation sets by
+# experiments/polish_tuning.py (results/polish_tuning.md): 16 starts, then 8 chains x 8 kicks of 2 / 3 / 4 / 6
+# units, 0.25 / 0.11 / 0.06 / 0.04 % on valid_s1_256_555 (annealing from a low temperature, 8 x 300: 0.42 %);
+# 0.66 / 0.54 / 0.43 % for 3 / 4 / 6 on valid_s2_128_555: 4 is the default, larger kicks cost more time.
 POLISH_CHAINS, POLISH_KICKS, POLISH_KICK = 8, 8, 4
 
 
