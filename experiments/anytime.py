@@ -72,31 +72,22 @@ def methods(budget: dict, exact_ok: bool):
                     lambda pol, p, d, k=k, c=chains, n=kicks: plan_set(pol, p, d, starts=k, key=key, polish_kicks=n,
                                                                        polish_chains=c)))
 
-    def local(p, d, chains, steps):
-        idx = jnp.arange(d.num_scenarios)
-        t, q = greedy_set(p, d, idx, True)
-        return local_set(p, d, idx, t, q, key, chains, steps)
+    def from_myopic(search):
+        """A runner of ``search(p, data, idx, target, path)`` from the myopic greedy plans (repaired)."""
+        def run(pol, p, d):
+            idx = jnp.arange(d.num_scenarios)
+            return search(p, d, idx, *greedy_set(p, d, idx, True))
+        return run
 
     for chains, steps in budget["local"]:
-        out.append(("local search", f"{chains}x{steps}", chains * steps,
-                    lambda pol, p, d, c=chains, s=steps: local(p, d, c, s)))
-
-    def ils(p, d, chains, kicks):
-        idx = jnp.arange(d.num_scenarios)
-        t, q = greedy_set(p, d, idx, True)
-        return iterated_set(p, d, idx, t, q, key, chains, kicks)
-
+        out.append(("local search", f"{chains}x{steps}", chains * steps, from_myopic(
+            lambda p, d, i, t, q, c=chains, s=steps: local_set(p, d, i, t, q, key, c, s))))
     for chains, kicks in budget["ils"]:
-        out.append(("iterated descent", f"{chains}x{kicks} kicks", chains * kicks,
-                    lambda pol, p, d, c=chains, n=kicks: ils(p, d, c, n)))
-
-    def ga(p, d, generations):
-        idx = jnp.arange(d.num_scenarios)
-        t, q = greedy_set(p, d, idx, True)
-        return ga_set(p, d, idx, t, q, key, 128, generations)
-
+        out.append(("iterated descent", f"{chains}x{kicks} kicks", chains * kicks, from_myopic(
+            lambda p, d, i, t, q, c=chains, n=kicks: iterated_set(p, d, i, t, q, key, c, n))))
     for g in budget["ga"]:
-        out.append(("AGA", f"128x{g}", g, lambda pol, p, d, g=g: ga(p, d, g)))
+        out.append(("AGA", f"128x{g}", g, from_myopic(
+            lambda p, d, i, t, q, g=g: ga_set(p, d, i, t, q, key, 128, g))))
     out.append(("myopic greedy", "-", 0, lambda pol, p, d: greedy_set(p, d, jnp.arange(d.num_scenarios), True)))
     if exact_ok:
         out.append(("exact", "-", 0, lambda pol, p, d: (lambda r: (r.target, r.path))(solve("exact", p, d))))
