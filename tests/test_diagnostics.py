@@ -96,24 +96,22 @@ def test_a_feed_forward_network_has_no_gru_to_saturate(zug_env):
     column finite, the GRU's saturation 0. (The training program is the same code for every variant; compiling
     PPO's whole program here would cost a minute for this one line.)"""
     p, data = zug_env
-    for algo, recurrent in (("ppo", False),):  # GSPPO's are the training test's
-        cfg = TrainConfig(algo=algo, num_envs=16, hidden=16)
-        net, env = cfg.network(), cfg.policy_env(p, data)
+    cfg = TrainConfig(algo="ppo", num_envs=16, hidden=16)
+    assert not cfg.recurrent
+    net, env = cfg.network(), cfg.policy_env(p, data)
 
-        @jax.jit
-        def read(key):
-            states, obs = jax.vmap(env.reset)(jax.random.split(key, 16))
-            first = jnp.ones((16,), bool)
-            params = net.init(jax.random.PRNGKey(0), net.initial_carry(16), obs, first)
-            # Half-way through the episodes, so the GRU has a state to saturate.
-            h, logits, _ = net.apply(params, net.initial_carry(16), obs, first)
-            states, _, _, _ = jax.vmap(env.step_state)(states, jnp.argmax(logits, -1))
-            obs = jax.vmap(env.observe)(states)
-            _, inter = net.apply(params, h, obs, jnp.zeros((16,), bool), mutable=["intermediates"])
-            return D.layer_diagnostics(inter["intermediates"], obs, cfg.recurrent)
+    @jax.jit
+    def read(key):
+        states, obs = jax.vmap(env.reset)(jax.random.split(key, 16))
+        first = jnp.ones((16,), bool)
+        params = net.init(jax.random.PRNGKey(0), net.initial_carry(16), obs, first)
+        # Half-way through the episodes, as the training's probe rows are.
+        h, logits, _ = net.apply(params, net.initial_carry(16), obs, first)
+        states, _, _, _ = jax.vmap(env.step_state)(states, jnp.argmax(logits, -1))
+        obs = jax.vmap(env.observe)(states)
+        _, inter = net.apply(params, h, obs, jnp.zeros((16,), bool), mutable=["intermediates"])
+        return D.layer_diagnostics(inter["intermediates"], obs, cfg.recurrent)
 
-        out = read(jax.random.PRNGKey(1))
-        assert cfg.recurrent == recurrent
-        assert all(np.isfinite(float(v)) for v in out.values()), out
-        if not recurrent:
-            assert float(out["saturated_gru"]) == 0.0
+    out = read(jax.random.PRNGKey(1))
+    assert all(np.isfinite(float(v)) for v in out.values()), out
+    assert float(out["saturated_gru"]) == 0.0

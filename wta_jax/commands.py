@@ -77,7 +77,7 @@ class SolveConfig:
     samples: int = _f(1, "random: best of this many rollouts")
     chains: int = _f(32, "local, ils: parallel annealing / iterated-descent chains")
     steps: int = _f(2000, "local: annealing steps per round")
-    kicks: int = _f(32, "ils: kicks per chain per round (each moves 4 units, then descends)")
+    kicks: int = _f(32, "ils: kicks per chain per round (each moves 3 units, then descends)")
     population: int = _f(128, "ga: population")
     generations: int = _f(200, "ga: generations per round")
 

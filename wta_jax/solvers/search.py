@@ -17,6 +17,9 @@ from wta_jax.model import Derived, Scenario, cost, move_figures
 from wta_jax.params import Params
 
 REPAIR_WEIGHT = 1e4  # while repairing, a unit of violation outweighs any achievable change of J
+# Units moved by one kick of iterated descent by default (`wta solve --method ils`, the anytime table's
+# "iterated descent" rows; untuned). The policy's polish uses 4, tuned on validation sets (plan.POLISH_KICK).
+KICK = 3
 
 
 def rollout(env: AssignmentEnv, index: chex.Array, key: chex.PRNGKey, mode: str) -> tuple[chex.Array, chex.Array]:
@@ -63,7 +66,7 @@ def descent(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: c
     Moves are ranked by violation first, then ``J``, so a feasible plan stays feasible and an infeasible one is
     repaired where a sequence of single moves can. ``repair=True`` stops as soon as the plan is feasible.
     """
-    n, k, l = der.c.shape
+    l = der.c.shape[2]
     legal = legal_actions(scen, der)
 
     def cond(c):
@@ -93,7 +96,7 @@ def descent(scen: Scenario, der: Derived, p: Params, target: chex.Array, path: c
 
 
 def iterated_descent(scen: Scenario, der: Derived, p: Params, key: chex.PRNGKey, target: chex.Array,
-                     path: chex.Array, chains: int = 8, kicks: int = 8, kick: int = 3
+                     path: chex.Array, chains: int = 8, kicks: int = 8, kick: int = KICK
                      ) -> tuple[chex.Array, chex.Array, chex.Array]:
     """Iterated local search (Lourenco et al. 2003) from one plan: descent to a local optimum, then ``chains``
     parallel chains, each ``kicks`` times: send ``kick`` random units to random legal actions, descend again
@@ -103,7 +106,7 @@ def iterated_descent(scen: Scenario, der: Derived, p: Params, key: chex.PRNGKey,
 
     Returns the best plan of the chains and its energy ``(target, path, J + REPAIR_WEIGHT V)``.
     """
-    n, k, l = der.c.shape
+    n, _, l = der.c.shape
     legal = legal_actions(scen, der)
     real = jnp.where(scen.unit_mask, 0.0, -jnp.inf)
 
@@ -230,7 +233,7 @@ def local_set(p: Params, data: EnvData, indices: chex.Array, target: chex.Array,
 
 @functools.partial(jax.jit, static_argnums=(0, 6, 7, 8))
 def iterated_set(p: Params, data: EnvData, indices: chex.Array, target: chex.Array, path: chex.Array,
-                 key: chex.PRNGKey, chains: int = 8, kicks: int = 8, kick: int = 3):
+                 key: chex.PRNGKey, chains: int = 8, kicks: int = 8, kick: int = KICK):
     """:func:`iterated_descent` from the given plans ``target, path [B, N]`` of scenarios ``indices [B]``;
     a scenario keeps its start plan unless a better one (feasible first, then lower ``J``) was found."""
 
