@@ -21,20 +21,15 @@ screen until the third chose 1.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import os
-import subprocess
 import sys
-
-import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from evaluate_policy import load, make_set  # noqa: E402
+import screen  # noqa: E402
 
 # name -> (wta train options, what it is)
 VARIANTS = {
@@ -79,10 +74,6 @@ VARIANTS = {
 FIRST_SCREEN = list(VARIANTS)[:10]  # the 150-update screen of crossq_design.md
 
 
-def folder(name: str) -> str:
-    return name.replace(", ", "_").replace(" ", "-")
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=150)
@@ -94,62 +85,23 @@ def main(argv=None):
     if args.runs is None:
         args.runs = os.path.join(ROOT, "checkpoints", "crossq_design" + ("" if args.updates == 150 else
                                                                          f"_{args.updates}"))
-    train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
-    valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
-    wta = os.path.join(os.path.dirname(sys.executable), "wta")
-    for name in args.variants:
-        out = os.path.join(args.runs, folder(name))
-        if not os.path.exists(os.path.join(out, "params.msgpack")):
-            delay = [] if "--policy-delay" in VARIANTS[name][0] else ["--policy-delay", "3"]  # the screens' own
-            subprocess.run([wta, "train", "--algo", "crossq", "--set", train_set, "--updates", str(args.updates),
-                            "--out", out, *VARIANTS[name][0], *delay], check=True)
-    from wta_jax.evaluate import gap_to_exact
-    from wta_jax.plan import load_policy, plan_set
-
-    p, data, exact = load(valid)
-    rows = []
-    for name in args.variants:
-        out = os.path.join(args.runs, folder(name))
-        with open(os.path.join(out, "metrics.csv"), encoding="utf-8") as fh:
-            log = list(csv.DictReader(fh))
-        J = np.array([float(r["mean_final_J"]) for r in log])
-        loss = np.array([float(r["critic_loss"]) for r in log])
-        pol = load_policy(os.path.join(out, "params.msgpack"))
-        row = {"variant": name, "options": " ".join(VARIANTS[name][0]), "what": VARIANTS[name][1],
-               "J_41_50": float(J[40:50].mean()), "J_91_100": float(J[90:100].mean()),
-               "J_last10": float(J[-10:].mean()), "critic_loss_last10": float(loss[-10:].mean()),
-               "critic_loss_max": float(loss[len(loss) // 10:].max())}
-        for guard in (True, False):
-            t, q = plan_set(pol, p, data, 0, guard=guard)
-            g = gap_to_exact(data, p, t, q, exact)
-            key = "guarded" if guard else "unguarded"
-            row[f"{key}_feasible"], row[f"{key}_gap"] = g["feasible"], g["mean_gap"]
-            if guard:
-                row["reserve_per_scenario"] = float((t < 0).sum(1).mean())
-        rows.append(row)
-        print(row, flush=True)
-    with open(os.path.join(HERE, "results", args.name + ".json"), "w") as fh:
-        json.dump({"updates": args.updates, "rows": rows}, fh, indent=2)
+    chosen = {name: VARIANTS[name] for name in args.variants}
+    # A variant that names no --policy-delay runs with the screens' own 3 (the default until the third screen).
+    screen.train_variants(args.runs, args.updates, {
+        name: ("crossq", opts + ([] if "--policy-delay" in opts else ["--policy-delay", "3"]))
+        for name, (opts, _) in chosen.items()})
+    rows, _ = screen.evaluate_variants(args.runs, chosen)
     command = "python experiments/crossq_design.py" + (f" --updates {args.updates}" if args.updates != 150 else "")
     if args.variants != FIRST_SCREEN:
         command += " --variants " + " ".join(f"'{v}'" for v in args.variants)
     if args.name != "crossq_design":
         command += f" --name {args.name}"
-    lines = [f"CrossQ critic designs, {args.updates} updates each (`{command}`): mean "
-             "training final J of the stochastic episodes (all-reserve plans cost 40), and the greedy plans on "
-             "the validation set (256 Helsinki s1 scenarios, seed 555); the critic loss of the last 10 updates and its "
-             "largest after the first tenth of the run.", "",
-             "| variant | options | J, updates 41-50 | 91-100 | last 10 | critic loss, last 10 | max | greedy gap "
-             "(guard) | reserve per plan | feasible without guard | gap without guard |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        lines.append(f"| {r['variant']} | `{r['options']}` | {r['J_41_50']:.2f} | {r['J_91_100']:.2f} | "
-                     f"{r['J_last10']:.2f} | {r['critic_loss_last10']:.3g} | {r['critic_loss_max']:.3g} | "
-                     f"{100 * r['guarded_gap']:.2f} % | {r['reserve_per_scenario']:.2f} | "
-                     f"{r['unguarded_feasible']:.1%} | {100 * r['unguarded_gap']:.2f} % |")
-    with open(os.path.join(HERE, "results", args.name + ".md"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    print(screen.write_results(
+        args.name, args.updates, rows,
+        f"CrossQ critic designs, {args.updates} updates each (`{command}`): mean training final J of the "
+        "stochastic episodes (all-reserve plans cost 40), and the greedy plans on the validation set (256 Helsinki "
+        "s1 scenarios, seed 555); the critic loss of the last 10 updates and its largest after the first tenth of "
+        "the run."))
 
 
 if __name__ == "__main__":

@@ -144,6 +144,47 @@ def test_discrete_sac_soft_target_and_temperature_with_masks():
     np.testing.assert_allclose(a_loss, want_a, rtol=1e-5)
 
 
+def test_branch_entropy_is_the_entropy_of_the_choice_with_masks():
+    """``entropy="branch"``: the entropy of reserve-or-target (each target's legal paths summed), its target
+    over the legal choices, and the soft value and actor loss built on it, against NumPy; finite gradients
+    where a target has no legal path."""
+    rng = np.random.default_rng(3)
+    L = 2  # actions: reserve, target 0 by paths 0-1, target 1 by paths 0-1
+    logits = rng.normal(size=(3, 5)).astype(np.float32)
+    mask = np.array([[1, 1, 1, 0, 1], [0, 0, 0, 1, 1], [1, 0, 0, 0, 0]], bool)
+    q = rng.normal(size=(3, 5)).astype(np.float32)
+    alpha = 0.2
+    logp = masked_log_softmax(jnp.asarray(logits), jnp.asarray(mask))
+    want_h, want_v, want_n = [], [], []
+    for b in range(3):
+        pi = np.where(mask[b], np.exp(logits[b] - logits[b][mask[b]].max()), 0.0)
+        pi /= pi.sum()
+        choice = np.array([pi[0], pi[1:3].sum(), pi[3:5].sum()])
+        legal = np.array([mask[b, 0], mask[b, 1:3].any(), mask[b, 3:5].any()])
+        h = -np.sum(choice[legal] * np.log(choice[legal]))
+        want_h.append(h)
+        want_v.append(np.sum(pi * np.where(mask[b], q[b], 0.0)) + alpha * h)
+        want_n.append(legal.sum())
+    h = np.asarray(sac.policy_entropy(logp, jnp.asarray(mask), L, "branch"))
+    np.testing.assert_allclose(h, want_h, rtol=1e-5, atol=1e-6)
+    assert h[2] == 0.0 and h[0] < float(masked_entropy(logp, jnp.asarray(mask))[0])  # paths' spread left out
+    v = sac.soft_value(jnp.asarray(np.where(mask, q, 1e6)), logp, jnp.asarray(mask), alpha, jnp.asarray(h))
+    np.testing.assert_allclose(np.asarray(v), want_v, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(sac.target_entropy(jnp.asarray(mask), 0.5, L, "branch")),
+                               0.5 * np.log(want_n), rtol=1e-6)
+
+    def loss(lg):
+        lp = masked_log_softmax(lg, jnp.asarray(mask))
+        return sac.actor_loss(lp, jnp.asarray(q), jnp.asarray(mask), alpha,
+                              sac.policy_entropy(lp, jnp.asarray(mask), L, "branch"))
+
+    np.testing.assert_allclose(float(loss(jnp.asarray(logits))), -np.mean(want_v),
+                               rtol=1e-5)
+    assert np.isfinite(np.asarray(jax.grad(loss)(jnp.asarray(logits)))).all()
+    with pytest.raises(ValueError, match="entropy"):
+        sac.policy_entropy(logp, jnp.asarray(mask), L, "joint")
+
+
 def test_batch_renormalisation_train_and_inference_match_numpy():
     rng = np.random.default_rng(3)
     x = rng.normal(2.0, 3.0, size=(8, 5, 4)).astype(np.float32)
@@ -195,30 +236,36 @@ def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
     p, data = small
     cfg = tiny("crossq")
     env = cfg.policy_env(p, data)
-    obs = jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(4)))
+    obs = jax.jit(lambda: jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(4))))()
     critic = OptionQ(hidden=8, norm="shared", brn_warmup=10)
-    v = critic.init(jax.random.PRNGKey(0), first_observation(env))
+    v = jax.jit(lambda k: critic.init(k, first_observation(env)))(jax.random.PRNGKey(0))
     assert "reserve_out" not in v["params"] and "reserve_norm" not in v["batch_stats"]
     a = obs.action_mask.shape[-1]
-    q, _ = critic.apply(v, obs, train=True, mutable=["batch_stats"])
+
+    @jax.jit  # op by op, these few calls took over a minute
+    def train_apply(obs, weights=None, state_weights=None):
+        return critic.apply(v, obs, train=True, weights=weights, state_weights=state_weights,
+                            mutable=["batch_stats"])
+
+    q, _ = train_apply(obs)
     chex.assert_shape(q, (4, a))
     # Weights that are 0 on an action leave the statistics (so every Q) as if that action were illegal.
     w = jnp.where(obs.action_mask, 1.0, 0.0).at[:, 0].set(0.0)
-    q_w, _ = critic.apply(v, obs, train=True, weights=w, mutable=["batch_stats"])
+    q_w, _ = train_apply(obs, w)
     no_res = obs._replace(action_mask=obs.action_mask.at[:, 0].set(False))
-    q_m, _ = critic.apply(v, no_res, train=True, mutable=["batch_stats"])
+    q_m, _ = train_apply(no_res)
     np.testing.assert_allclose(np.asarray(q_w), np.asarray(q_m), rtol=1e-5, atol=1e-5)
     assert not np.allclose(np.asarray(q_w), np.asarray(q))  # the reserve rows do move the statistics
     # A state of weight 0 (a terminal next state) is out of every layer's statistics: whatever it holds, the
     # other states' Q and the updated running statistics are those of the batch without it.
     rows = jnp.asarray([1.0, 1.0, 1.0, 0.0])
     junk = jax.tree_util.tree_map(lambda x: x.at[3].set(x[3] * 7.0 + 3.0) if x.dtype == jnp.float32 else x, obs)
-    q_r, s_r = critic.apply(v, junk, train=True, state_weights=rows, mutable=["batch_stats"])
+    q_r, s_r = train_apply(junk, state_weights=rows)
     three = jax.tree_util.tree_map(lambda x: x[:3], obs)
-    q_3, s_3 = critic.apply(v, three, train=True, mutable=["batch_stats"])
+    q_3, s_3 = train_apply(three)
     np.testing.assert_allclose(np.asarray(q_r[:3]), np.asarray(q_3), rtol=1e-5, atol=1e-5)
     chex.assert_trees_all_close(s_r, s_3, rtol=1e-5, atol=1e-6)
-    q_j, _ = critic.apply(v, junk, train=True, mutable=["batch_stats"])
+    q_j, _ = train_apply(junk)
     assert not np.allclose(np.asarray(q_j[:3]), np.asarray(q_3))  # counted, the junk state moves them
 
 

@@ -49,8 +49,8 @@ from flax import struct
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (example_transition, gate, gather, make_buffer, masked_log_softmax, observe,
                                    strong)
-from wta_jax.agents.sac import (init_soft, make_act, policy_and_temperature, soft_metrics, soft_target,
-                                soft_value)
+from wta_jax.agents.sac import (init_soft, make_act, next_soft_value, policy_and_temperature, soft_metrics,
+                                soft_target)
 from wta_jax.agents.sac import METRICS as SAC_METRICS
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
@@ -137,7 +137,7 @@ def make_parts(cfg, params_model: Params):
             def critic_loss(params):
                 q, new_stats = q_train(params, r.critic["batch_stats"], both, w_both, rows=rows)  # [2, 2B, A]
                 q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:])
-                v_next = soft_value(q_next.min(0), logp_next, obs_next.action_mask, alpha)
+                v_next = next_soft_value(cfg, q_next.min(0), logp_next, obs_next, alpha)
                 y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal, v_next))
                 q_a = jnp.take_along_axis(q_now, batch.action[None, :, None], 2)[..., 0]
                 return 0.5 * jnp.mean((q_a - y[None]) ** 2), (new_stats, q_a.mean())

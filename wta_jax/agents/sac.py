@@ -14,6 +14,11 @@ One update:
      its number of legal actions, ``Hbar(s) = target_entropy * log |A(s)|`` (a state with one legal action
      has target 0, which any policy meets; a fixed share of ``log |A|`` would ask for entropy where there is
      no choice);
+   * the entropy ``H`` (``entropy``): of the flattened action (``"flat"``, Christodoulou's), or of the choice
+     alone (``"branch"``): reserve or which target, ``P(t) = sum_l pi(t, l)``, the path left to the critics.
+     The flat entropy of a target with ``L`` near-equal paths is up to ``log L`` more than the reserve's
+     (one action), so its soft value pays ``alpha log L`` more for sending a unit than for keeping it;
+     the branch entropy, and its target ``share * log(legal choices)``, do not;
    * targets: ``Qbar <- (1 - tau) Qbar + tau Q``.
 
 The critics read the option encoder and predict the final cost per action, ``Q = J_now - f(s, a)`` (see
@@ -41,20 +46,57 @@ CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 
 
 # --------------------------------------------------------------------------------------------- losses
-def soft_value(q_next: chex.Array, logp_next: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
-    """``V(s') = sum_a pi(a|s') [Q(s', a) - alpha log pi(a|s')]`` over legal actions, ``[B]``.
-    ``q_next [B, A]`` (the twins' minimum), ``logp_next [B, A]`` (0 where illegal)."""
-    return jnp.sum(jnp.where(mask, jnp.exp(logp_next) * (q_next - alpha * logp_next), 0.0), -1)
+ENTROPIES = ("flat", "branch")
+
+
+def branch_log_probs(logp: chex.Array, mask: chex.Array, num_paths: int) -> tuple[chex.Array, chex.Array]:
+    """The policy's marginal over the choice, reserve or target ``t`` (``P(t) = sum_l pi(t, l)``):
+    ``(log P [B, 1 + K], legal [B, 1 + K])``, ``log P`` 0 where the choice has no legal action.
+    ``logp, mask [B, 1 + K L]``.
+
+    Example:
+        >>> logp = jnp.log(jnp.array([[0.5, 0.25, 0.25, 1e-9, 1e-9]]))  # reserve, target 0 by 2 paths, target 1
+        >>> mask = jnp.array([[True, True, True, False, False]])
+        >>> lp, legal = branch_log_probs(logp, mask, 2)
+        >>> jnp.exp(lp).round(3).tolist(), legal.tolist()
+        ([[0.5, 0.5, 1.0]], [[True, True, False]])
+    """
+    lead = logp.shape[:-1]
+    opt = jnp.where(mask[..., 1:], logp[..., 1:], -1e30).reshape(*lead, -1, num_paths)  # finite: safe gradients
+    legal = jnp.concatenate([mask[..., :1], mask[..., 1:].reshape(*lead, -1, num_paths).any(-1)], -1)
+    lp = jnp.concatenate([logp[..., :1], jax.nn.logsumexp(opt, -1)], -1)
+    return jnp.where(legal, lp, 0.0), legal
+
+
+def policy_entropy(logp: chex.Array, mask: chex.Array, num_paths: int, kind: str = "flat") -> chex.Array:
+    """``H(pi(.|s)) [B]`` of the flattened action (``"flat"``) or of the choice alone (``"branch"``)."""
+    if kind == "flat":
+        return masked_entropy(logp, mask)
+    if kind != "branch":
+        raise ValueError(f"unknown entropy {kind!r}; choose one of {', '.join(ENTROPIES)}")
+    return masked_entropy(*branch_log_probs(logp, mask, num_paths))
+
+
+def soft_value(q_next: chex.Array, logp_next: chex.Array, mask: chex.Array, alpha: chex.Array,
+               entropy: chex.Array | None = None) -> chex.Array:
+    """``V(s') = sum_a pi(a|s') Q(s', a) + alpha H(pi(.|s'))`` over legal actions, ``[B]``.
+    ``q_next [B, A]`` (the twins' minimum), ``logp_next [B, A]`` (0 where illegal), ``entropy [B]``
+    (default: the flat one, which makes it ``sum_a pi [Q - alpha log pi]``)."""
+    entropy = masked_entropy(logp_next, mask) if entropy is None else entropy
+    return jnp.sum(jnp.where(mask, jnp.exp(logp_next) * q_next, 0.0), -1) + alpha * entropy
 
 
 def soft_target(reward, discount, terminal, v_next) -> chex.Array:
     return reward + discount * (1.0 - terminal.astype(jnp.float32)) * v_next
 
 
-def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
-    """``mean_s sum_a pi(a|s) [alpha log pi(a|s) - Q(s, a)]`` over legal actions (``q`` held fixed)."""
+def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Array,
+               entropy: chex.Array | None = None) -> chex.Array:
+    """``mean_s [-sum_a pi(a|s) Q(s, a) - alpha H(pi(.|s))]`` over legal actions (``q`` held fixed;
+    ``entropy [B]`` a function of ``logp``, default the flat one: ``sum_a pi [alpha log pi - Q]``)."""
     q = jax.lax.stop_gradient(q)
-    return jnp.mean(jnp.sum(jnp.where(mask, jnp.exp(logp) * (alpha * logp - q), 0.0), -1))
+    entropy = masked_entropy(logp, mask) if entropy is None else entropy
+    return jnp.mean(-jnp.sum(jnp.where(mask, jnp.exp(logp) * q, 0.0), -1) - alpha * entropy)
 
 
 def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.Array, alpha: chex.Array):
@@ -64,13 +106,17 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
     target entropy [B])``. ``r`` holds ``params``, ``actor_opt``, ``log_alpha``, ``alpha_opt``."""
     mask = obs.action_mask
 
+    num_paths = obs.options.shape[-2]
+
     def policy_loss(params):
         logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
-        return actor_loss(logp, q_now, mask, alpha), logp
+        entropy = policy_entropy(logp, mask, num_paths, cfg.entropy)
+        return actor_loss(logp, q_now, mask, alpha, entropy), entropy
 
-    (a_loss, logp), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
+    (a_loss, entropy), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
     a_upd, actor_opt = tx_actor.update(a_grads, r.actor_opt, r.params)
-    entropy, h_bar = masked_entropy(logp, mask), target_entropy(mask, cfg.target_entropy)
+    entropy = jax.lax.stop_gradient(entropy)
+    h_bar = target_entropy(mask, cfg.target_entropy, num_paths, cfg.entropy)
     al_upd, alpha_opt = tx_alpha.update(jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar), r.alpha_opt,
                                         r.log_alpha)
     new = (optax.apply_updates(r.params, a_upd), actor_opt, optax.apply_updates(r.log_alpha, al_upd), alpha_opt)
@@ -86,9 +132,19 @@ def soft_metrics(update, steps_per_update: int, stats, aux, buffer_state) -> dic
     return metrics
 
 
-def target_entropy(mask: chex.Array, share: float) -> chex.Array:
-    """``Hbar(s) = share * log(number of legal actions)``, ``[B]``."""
+def target_entropy(mask: chex.Array, share: float, num_paths: int = 1, kind: str = "flat") -> chex.Array:
+    """``Hbar(s) = share * log(number of legal actions)`` (``"branch"``: of legal choices, reserve or a target
+    with a legal path), ``[B]``."""
+    if kind == "branch":
+        mask = jnp.concatenate([mask[..., :1], mask[..., 1:].reshape(*mask.shape[:-1], -1, num_paths).any(-1)], -1)
     return share * jnp.log(jnp.maximum(mask.sum(-1), 1).astype(jnp.float32))
+
+
+def next_soft_value(cfg, q_next: chex.Array, logp_next: chex.Array, obs_next, alpha: chex.Array) -> chex.Array:
+    """:func:`soft_value` of the next observations with the config's entropy."""
+    mask = obs_next.action_mask
+    return soft_value(q_next, logp_next, mask, alpha,
+                      policy_entropy(logp_next, mask, obs_next.options.shape[-2], cfg.entropy))
 
 
 def temperature_loss(log_alpha: chex.Array, entropy: chex.Array, target: chex.Array) -> chex.Array:
@@ -163,7 +219,7 @@ def make_parts(cfg, params_model: Params):
                                            obs_next.action_mask)
             q_next = q_values(r.critic_target, obs_next).min(0)
             y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal,
-                                                  soft_value(q_next, logp_next, obs_next.action_mask, alpha)))
+                                                  next_soft_value(cfg, q_next, logp_next, obs_next, alpha)))
 
             def critic_loss(critics):
                 q = q_values(critics, obs)  # [2, B, A]

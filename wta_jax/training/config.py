@@ -204,6 +204,10 @@ class SoftConfig(ReplayConfig):
     init_alpha: float = _f(0.01, "initial temperature (in short runs it hardly moves from here; 1e-3, the "
                                  "150-update tuning's winner, lost at 1,000 updates)")
     target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
+    entropy: str = _f("flat", "the entropy regularised: of the flattened action ('flat') or of the choice alone, "
+                              "reserve or which target ('branch'; target: share of log(legal choices); 300-update "
+                              "runs: no more units in reserve, gap 18.3 -> 19.4 % SAC, 28.7 -> 41.7 % CrossQ, "
+                              "experiments/results/soft_entropy.md)", ["flat", "branch"])
 
     def network(self):
         from wta_jax.agents.networks import Actor

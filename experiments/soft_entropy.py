@@ -1,0 +1,58 @@
+"""Which entropy the soft actor-critics (discrete SAC, CrossQ) should regularise: the flattened action's
+(Christodoulou's) or the choice's alone (reserve or which target, ``--entropy branch``).
+
+    python experiments/soft_entropy.py                       # 300 updates a run (537,600 env steps)
+    python experiments/soft_entropy.py --updates 1000 --name soft_entropy_1000
+
+Why ask: with the flat entropy, a target reached by ``L`` near-equal paths offers up to ``log L`` more entropy
+than the reserve (one action), so the soft value of sending a unit exceeds that of keeping it by up to
+``alpha log L``; at 1.79 M env steps both algorithms kept 0.8 units a plan in reserve on the validation set,
+the exact optimum about twice as many. Each run is ``wta train --algo A`` at A's defaults but for
+``--entropy``; the table is :mod:`screen`'s (validation set, never the held-out ones), written to
+``experiments/results/<name>.json`` and ``.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+import screen  # noqa: E402
+
+# name -> (algorithm, wta train options, what it is)
+VARIANTS = {
+    "sac, flat": ("sac", ["--entropy", "flat"], "the flattened action's entropy (Christodoulou 2019)"),
+    "sac, branch": ("sac", ["--entropy", "branch"], "the choice's entropy: reserve or which target"),
+    "crossq, flat": ("crossq", ["--entropy", "flat"], ""),
+    "crossq, branch": ("crossq", ["--entropy", "branch"], ""),
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--updates", type=int, default=300)
+    ap.add_argument("--runs", default=None, help="where the runs live (default checkpoints/soft_entropy_UPDATES)")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--name", default="soft_entropy", help="results file name in experiments/results/")
+    args = ap.parse_args(argv)
+    runs = args.runs or os.path.join(ROOT, "checkpoints", f"soft_entropy_{args.updates}")
+    chosen = {name: VARIANTS[name] for name in args.variants}
+    screen.train_variants(runs, args.updates, {name: (algo, opts) for name, (algo, opts, _) in chosen.items()})
+    rows, exact_reserve = screen.evaluate_variants(runs, {name: (opts, what) for name, (_, opts, what)
+                                                          in chosen.items()})
+    command = f"python experiments/soft_entropy.py --updates {args.updates}" + (
+        f" --name {args.name}" if args.name != "soft_entropy" else "")
+    print(screen.write_results(
+        args.name, args.updates, rows,
+        f"Soft actor-critics' entropy, {args.updates} updates each (`{command}`): mean training final J of the "
+        "stochastic episodes, and the greedy plans on the validation set (256 Helsinki s1 scenarios, seed 555); "
+        f"the exact optimum keeps {exact_reserve:.2f} units a plan in reserve there."))
+
+
+if __name__ == "__main__":
+    main()
