@@ -298,7 +298,7 @@ def padded_size(n: int) -> int:
 
 
 def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray, target: np.ndarray,
-                    path: np.ndarray, feasible: np.ndarray) -> None:
+                    path: np.ndarray, feasible: np.ndarray, batch: int = PLAN_BATCH) -> None:
     """Replace, in place, the infeasible greedy plans by guarded greedy plans.
 
     Where the whole episode is the guard's exact endgame (s1, s3) this is the same as guarding every episode:
@@ -306,16 +306,15 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
     argmax over fewer actions that still hold the argmax is the same action (the guard does not touch the
     policy's inputs). Before the endgame of longer episodes the guard also prefers certified actions (not
     sound, :meth:`~wta_jax.env.AssignmentEnv.guarded_mask`): a plan the policy made feasible on its own is
-    kept as it is. Only the few infeasible plans are re-run, in a batch padded to :func:`padded_size` (few
-    compiled sizes).
+    kept as it is. Only the few infeasible plans are re-run, in batches of at most ``batch`` padded to
+    :func:`padded_size` (few compiled sizes).
     """
     bad = np.flatnonzero(~feasible)
-    if bad.size == 0:
-        return
-    size = padded_size(bad.size)
-    idx = np.concatenate([index[bad], np.full(size - bad.size, index[bad[0]])])
-    t, q, _ = greedy_batch(policy.config, p, policy.params, data, jnp.asarray(idx), True)
-    target[bad], path[bad] = np.asarray(t)[:bad.size], np.asarray(q)[:bad.size]
+    for part in (bad[i:i + batch] for i in range(0, bad.size, batch)):
+        size = padded_size(part.size)
+        idx = np.concatenate([index[part], np.full(size - part.size, index[part[0]])])
+        t, q, _ = greedy_batch(policy.config, p, policy.params, data, jnp.asarray(idx), True)
+        target[part], path[part] = np.asarray(t)[:part.size], np.asarray(q)[:part.size]
 
 
 # Polishing: iterated descent (wta_jax.solvers.search.iterated_descent), tuned on validation sets by
@@ -402,14 +401,19 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                          f"plan takes the best legal action by Q); plan it greedily, with --starts for more plans")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
+    # Greedy plans of the whole set, then one guarded re-run of all those that ended infeasible (a few % of a
+    # trained policy's: one small batch for the set, not one per rollout batch).
+    greedy = [np.array(x) for start in range(0, s, batch) for x in greedy_batch(
+        policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)), False)]
+    target, path, ok = (np.concatenate(greedy[i::3]) for i in range(3))
+    if guard:
+        _guarded_greedy(policy, p, data, np.arange(s), target, path, ok, batch)
     batch = max(1, batch // max(samples + starts - 1, 1))
     ts, qs = [], []
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
-        t, q, ok = (np.array(x) for x in greedy_batch(policy.config, p, policy.params, data, idx, False))
-        if guard:
-            _guarded_greedy(policy, p, data, np.asarray(idx), t, q, ok)
+        t, q = target[start:start + batch], path[start:start + batch]
         k_starts = jax.random.fold_in(k, 1)
 
         def draw(i, tq):
