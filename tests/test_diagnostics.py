@@ -8,8 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from wta_jax.agents import diagnostics as D
-from wta_jax.agents import gsppo
 from wta_jax.training.config import TrainConfig
+from wta_jax.training.driver import Trainer
+
+from tiny import CHUNK, SEEDS, SHARED
 
 
 def np_dormant(h, tau=0.025):
@@ -71,19 +73,18 @@ def test_saturated_share_and_norms():
 
 def test_gsppo_logs_the_diagnostics_every_update(zug_env):
     p, data = zug_env
-    cfg = TrainConfig(algo="gsppo", num_envs=16, updates=2, num_steps=14, seq_len=7, num_minibatches=2,
-                      update_epochs=1, hidden=16)
-    runner, m = jax.jit(gsppo.make_train(cfg, p))(jax.random.PRNGKey(0), data)
+    on = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)  # test_train's program: compiled once per process
+    runner, m = on.run_chunk(on.init())
     for col in D.COLUMNS:
         x = np.asarray(m[col])
-        assert x.shape == (2,) and np.isfinite(x).all(), col
+        assert x.shape == (SEEDS, CHUNK) and np.isfinite(x).all(), col
         if col.startswith(("dormant_", "saturated_")):
             assert ((0 <= x) & (x <= 1)).all(), (col, x)
-    assert ((1 <= np.asarray(m["srank_context"])) & (np.asarray(m["srank_context"]) <= 16)).all()
+    assert ((1 <= np.asarray(m["srank_context"])) & (np.asarray(m["srank_context"]) <= SHARED.hidden)).all()
     assert (np.asarray(m["change_encoder"]) > 0).all() and (np.asarray(m["grad_norm"]) > 0).all()
     # They only read the update: without them the run is the same, and their columns are NaN.
-    off = dataclasses.replace(cfg, diagnostics=False)
-    runner_off, m_off = jax.jit(gsppo.make_train(off, p))(jax.random.PRNGKey(0), data)
+    off = Trainer(dataclasses.replace(SHARED, diagnostics=False), p, data, seeds=SEEDS, chunk=CHUNK)
+    runner_off, m_off = off.run_chunk(off.init())
     for x, y in zip(jax.tree_util.tree_leaves(runner.params), jax.tree_util.tree_leaves(runner_off.params)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     for col in ("mean_final_J", "entropy", "value_loss"):

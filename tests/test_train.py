@@ -21,7 +21,7 @@ from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set,
 from wta_jax.training.driver import Trainer, resolve_updates, train_run
 from wta_jax.agents.gsppo import TrainConfig, make_parts
 
-TINY = dict(num_envs=16, num_steps=8, seq_len=4, update_epochs=2, num_minibatches=2, hidden=16)
+from tiny import CHUNK, SEEDS, SHARED, TINY  # one program for learning, resume, a given start, seeds
 
 
 @pytest.fixture(scope="module")
@@ -35,21 +35,28 @@ def greedy_mean_J(cfg, params, p, data):
     return float(np.mean(cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q)).J))
 
 
+def seed_params(runner, s: int):
+    return jax.tree_util.tree_map(lambda x: x[s], runner.params)
+
+
 def test_tiny_training_improves_mean_return(small):
     p, data = small
-    cfg = TrainConfig(updates=40, lr_start=3e-3, lr_end=1e-3, **TINY)
-    init, update = make_parts(cfg, p)
-    runner = jax.jit(init)(jax.random.PRNGKey(0), data)
-    before = greedy_mean_J(cfg, runner.params, p, data)
-    run = jax.jit(lambda r, d: jax.lax.scan(lambda rr, _: update(rr, d), r, None, cfg.updates))
-    runner, metrics = run(runner, data)
-    after = greedy_mean_J(cfg, runner.params, p, data)
-    chex.assert_shape(metrics["mean_return"], (cfg.updates,))  # per-update summaries only
-    assert np.all(np.isfinite(np.asarray(metrics["value_loss"])))
-    assert np.all(np.isnan(np.asarray(metrics["imitation_ce"])))  # no imitation term
-    assert after < before - 0.01, (before, after)
-    rets = np.asarray(metrics["mean_return"])
-    assert rets[-10:].mean() > rets[:10].mean()
+    trainer = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)
+    runner = trainer.init()
+    before = [greedy_mean_J(SHARED, seed_params(runner, s), p, data) for s in range(SEEDS)]
+    chunks = []
+    for _ in range(SHARED.updates // CHUNK):
+        runner, m = trainer.run_chunk(runner)
+        chunks.append(m)
+    metrics = {k: np.concatenate([np.asarray(m[k]) for m in chunks], 1) for k in chunks[0]}
+    chex.assert_shape(metrics["mean_return"], (SEEDS, SHARED.updates))  # per-update summaries only
+    assert np.all(np.isfinite(metrics["value_loss"]))
+    assert np.all(np.isnan(metrics["imitation_ce"]))  # no imitation term
+    for s in range(SEEDS):
+        after = greedy_mean_J(SHARED, seed_params(runner, s), p, data)
+        assert after < before[s] - 0.01, (s, before[s], after)
+        rets = metrics["mean_return"][s]
+        assert rets[-10:].mean() > rets[:10].mean(), s
 
 
 def test_imitation_term_pulls_ppo_towards_the_exact_plans(small):
@@ -80,11 +87,21 @@ def test_imitation_term_pulls_ppo_towards_the_exact_plans(small):
     assert float(after) < 0.6 * before and float(accuracy) > 0.5, (before, float(after), float(accuracy))
 
 
+_INITS = {}
+
+
 def _params(cfg, key, data, p):
-    env = AssignmentEnv(p, data)
-    obs = jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(1)))
+    """``(params, net, obs)``: a new network of ``cfg`` and the first observation of scenario 0. Jitted, one
+    program per configuration (op by op, the orthogonal init and the observation took 10-25 s a call)."""
     net = cfg.network()
-    return net.init(key, net.initial_carry(1), obs, jnp.ones((1,), bool)), net, obs
+    if repr((net, p)) not in _INITS:  # the same network for every config that differs in training only
+        def first(k, d):
+            env = AssignmentEnv(p, d)
+            obs = jax.vmap(env.observe)(jax.vmap(env.reset_state)(jnp.arange(1)))
+            return net.init(k, net.initial_carry(1), obs, jnp.ones((1,), bool)), obs
+        _INITS[repr((net, p))] = jax.jit(first)
+    params, obs = _INITS[repr((net, p))](key, data)
+    return params, net, obs
 
 
 def test_npe_beta_zero_is_identity_and_one_is_fresh(small):
@@ -106,10 +123,11 @@ def test_ehr_state_resets_at_episode_start(small):
     cfg = TrainConfig(**TINY)
     params, net, obs = _params(cfg, jax.random.PRNGKey(0), data, p)
     h_random = jax.random.normal(jax.random.PRNGKey(3), (1, cfg.hidden))
-    h1, logits1, v1 = net.apply(params, h_random, obs, jnp.ones((1,), bool))
-    h0, logits0, v0 = net.apply(params, jnp.zeros((1, cfg.hidden)), obs, jnp.ones((1,), bool))
+    apply = jax.jit(net.apply)
+    h1, logits1, v1 = apply(params, h_random, obs, jnp.ones((1,), bool))
+    h0, logits0, v0 = apply(params, jnp.zeros((1, cfg.hidden)), obs, jnp.ones((1,), bool))
     chex.assert_trees_all_close((h1, logits1, v1), (h0, logits0, v0))
-    h2, logits2, _ = net.apply(params, h_random, obs, jnp.zeros((1,), bool))
+    h2, logits2, _ = apply(params, h_random, obs, jnp.zeros((1,), bool))
     assert not np.allclose(np.asarray(h2), np.asarray(h0))  # without a reset the history matters
 
 
@@ -119,22 +137,29 @@ def test_sequence_pass_equals_step_by_step(small):
     p, data = small
     cfg = TrainConfig(**TINY)
     env = AssignmentEnv(p, data)
-    states = jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios)
+    reset = jax.jit(lambda: jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios))  # jitted: op by op,
+    observe = jax.jit(jax.vmap(env.observe))  # these loops took half a minute
+
+    @jax.jit
+    def step(states):
+        states, _, done, _ = jax.vmap(env.step_state)(states, jnp.ones((2,), jnp.int32))
+        return jax.tree_util.tree_map(lambda f, o: jnp.where(done.reshape((-1,) + (1,) * (o.ndim - 1)), f, o),
+                                      reset(), states)
+
+    states = reset()
     obs_seq, resets = [], []
     for t in range(2 * env.N):  # two episodes per environment: a reset inside the sequence
-        obs = jax.vmap(env.observe)(states)
-        obs_seq.append(obs)
+        obs_seq.append(observe(states))
         resets.append(jnp.full((2,), t % env.N == 0))
-        states, _, done, _ = jax.vmap(env.step_state)(states, jnp.ones((2,), jnp.int32))
-        states = jax.tree_util.tree_map(lambda f, o: jnp.where(done.reshape((-1,) + (1,) * (o.ndim - 1)), f, o),
-                                        jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios), states)
+        states = step(states)
     seq = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *obs_seq)
     resets = jnp.stack(resets)
     params, net, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
     h0 = jax.random.normal(jax.random.PRNGKey(4), (2, cfg.hidden))
     h, want_l, want_v = h0, [], []
+    apply = jax.jit(net.apply)
     for t in range(resets.shape[0]):
-        h, lg, v = net.apply(params, h, jax.tree_util.tree_map(lambda x: x[t], seq), resets[t])
+        h, lg, v = apply(params, h, jax.tree_util.tree_map(lambda x: x[t], seq), resets[t])
         want_l.append(lg)
         want_v.append(v)
     logits, value = sequence_pass(net, params, h0, seq, resets)  # the pass GSPPO's loss and imitation use
@@ -182,16 +207,17 @@ def test_masked_actions_are_never_sampled(small):
 
 def test_resume_equals_uninterrupted(small, tmp_path):
     p, data = small
-    cfg = TrainConfig(updates=4, **TINY)
+    cfg = SHARED
     a, b = str(tmp_path / "a"), str(tmp_path / "b")
-    train_run(cfg, p, data, a, chunk=2, stream=open(os.devnull, "w"))
-    train_run(cfg, p, data, b, chunk=2, max_chunks=1, stream=open(os.devnull, "w"))  # interrupted
+    run = dict(seeds=SEEDS, chunk=CHUNK, stream=open(os.devnull, "w"))
+    train_run(cfg, p, data, a, **run)
+    train_run(cfg, p, data, b, max_chunks=1, **run)  # interrupted
     assert not os.path.exists(os.path.join(b, "params.msgpack"))
     # A run recorded before a configuration field existed resumes (the field counts as its default) ...
     recorded = json.load(open(os.path.join(b, "config.json")))
     del recorded["train_config"]["layer_norm"]
     json.dump(recorded, open(os.path.join(b, "config.json"), "w"))
-    train_run(cfg, p, data, b, chunk=2, resume=True, stream=open(os.devnull, "w"))
+    train_run(cfg, p, data, b, resume=True, **run)
     pa, pb = load_policy(os.path.join(a, "params.msgpack")), load_policy(os.path.join(b, "params.msgpack"))
     chex.assert_trees_all_equal(pa.params, pb.params)
     with open(os.path.join(a, "metrics.csv")) as fa, open(os.path.join(b, "metrics.csv")) as fb:
@@ -201,9 +227,9 @@ def test_resume_equals_uninterrupted(small, tmp_path):
     recorded["train_config"]["layer_norm"] = True
     json.dump(recorded, open(os.path.join(b, "config.json"), "w"))
     with pytest.raises(ValueError, match="another train_config"):
-        train_run(cfg, p, data, b, chunk=2, resume=True, stream=open(os.devnull, "w"))
+        train_run(cfg, p, data, b, resume=True, **run)
     meta = json.load(open(os.path.join(a, "config.json")))
-    assert meta["train_config"]["updates"] == 4 and "jax" in meta["versions"]
+    assert meta["train_config"]["updates"] == SHARED.updates and "jax" in meta["versions"]
     assert open(os.path.join(a, "learning_curve.png"), "rb").read(4) == b"\x89PNG"
 
 
@@ -211,7 +237,7 @@ def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
     from wta_jax.training import driver
 
     p, data = small
-    cfg = TrainConfig(updates=4, **TINY)  # test_resume_equals_uninterrupted's config: its programs are cached
+    cfg = SHARED  # its programs are cached
     start, _, _ = _params(cfg, jax.random.PRNGKey(77), data, p)  # not what seed 0 would draw
     seen = []
 
@@ -224,10 +250,12 @@ def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
 
     monkeypatch.setattr(driver.Trainer, "run_chunk", first_chunk)
     with pytest.raises(Stop):
-        train_run(cfg, p, data, str(tmp_path / "b"), chunk=2, stream=open(os.devnull, "w"), init_params=start)
-    chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[0], seen[0]), start)
+        train_run(cfg, p, data, str(tmp_path / "b"), seeds=SEEDS, chunk=CHUNK, stream=open(os.devnull, "w"),
+                  init_params=start)
+    for s in range(SEEDS):  # every seed starts from it
+        chex.assert_trees_all_equal(jax.tree_util.tree_map(lambda x: x[s], seen[0]), start)
     with pytest.raises(Stop):
-        train_run(cfg, p, data, str(tmp_path / "c"), chunk=2, stream=open(os.devnull, "w"))
+        train_run(cfg, p, data, str(tmp_path / "c"), seeds=SEEDS, chunk=CHUNK, stream=open(os.devnull, "w"))
     fresh = jax.tree_util.tree_map(lambda x: x[0], seen[1])  # without --init: the config's own new network
     assert not all(np.allclose(a, b) for a, b in zip(jax.tree_util.tree_leaves(fresh), jax.tree_util.tree_leaves(start)))
     # Two seeds get the same start; another network is refused.
@@ -243,6 +271,7 @@ def test_resume_without_checkpoint_is_a_clear_error(small, tmp_path):
     p, data = small
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train_run(TrainConfig(updates=2, **TINY), p, data, str(tmp_path / "none"), chunk=2, resume=True)
+    assert not (tmp_path / "none").exists()  # refused before anything is compiled or written
 
 
 def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
@@ -278,9 +307,11 @@ def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
 def test_variants_differ_only_in_configuration(small):
     p, data = small
     trees = {}
+    _, _, obs = _params(TrainConfig(**TINY), jax.random.PRNGKey(0), data, p)
     for algo in ("gsppo", "ppo", "ppo-ehr", "ppo-npe"):
         cfg = TrainConfig(algo=algo, **TINY)
-        params, _, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
+        net = cfg.network()
+        params = jax.eval_shape(net.init, jax.random.PRNGKey(0), net.initial_carry(1), obs, jnp.ones((1,), bool))
         trees[algo] = params["params"]
         assert set(params["params"]) == {"encoder", "policy", "value"}
         assert ("ehr" in params["params"]["encoder"]) == cfg.recurrent
@@ -292,9 +323,9 @@ def test_variants_differ_only_in_configuration(small):
 
 def test_seeds_are_vmapped_and_independent(small):
     p, data = small
-    trainer = Trainer(TrainConfig(updates=2, **TINY), p, data, seeds=2, chunk=2)
+    trainer = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)
     runner, metrics = trainer.run_chunk(trainer.init())
-    chex.assert_shape(metrics["mean_return"], (2, 2))
+    chex.assert_shape(metrics["mean_return"], (SEEDS, CHUNK))
     leaf = jax.tree_util.tree_leaves(runner.params)[0]
     assert not np.allclose(np.asarray(leaf[0]), np.asarray(leaf[1]))
 

@@ -225,17 +225,13 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     columns = metric_columns(cfg)
     if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
         raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
-    os.makedirs(out, exist_ok=True)
     ckpt = os.path.join(out, "ckpt")
     meta = {"train_config": dataclasses.asdict(cfg), "params": params_model.to_dict(), "seeds": seeds,
             "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {})}
     config_path = os.path.join(out, "config.json")
     rows: list[dict] = []
-    runner = trainer.init()
-    if init_params is not None:
-        runner = runner.replace(params=with_params(runner.params, init_params))
     done_updates = 0
-    if resume:
+    if resume:  # what can refuse a resume, before anything is compiled or written
         step = latest_checkpoint(ckpt)
         if step is None:
             raise FileNotFoundError(f"--resume: no checkpoint in {ckpt}")
@@ -249,6 +245,11 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         for key in ("train_config", "params", "seeds", "seed", "chunk"):
             if old.get(key) != json.loads(json.dumps(meta[key])):
                 raise ValueError(f"--resume: the run in {out} was made with another {key}; start a new run instead")
+    os.makedirs(out, exist_ok=True)
+    runner = trainer.init()
+    if init_params is not None:
+        runner = runner.replace(params=with_params(runner.params, init_params))
+    if resume:
         runner = restore_checkpoint(ckpt, step, runner)
         done_updates = step
         rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
