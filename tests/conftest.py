@@ -3,12 +3,19 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
-import pytest
+# The suite compiles a few hundred small XLA programs and runs each briefly: compiling is three quarters of its
+# time. XLA's optimisations change how fast a program runs, not what it computes, so the tests (and the
+# subprocesses they start) compile with most of them off: about half the time of the compile-heavy tests.
+# `JAX_DISABLE_MOST_OPTIMIZATIONS=0 python -m pytest` runs the suite on fully optimised programs; benchmarks,
+# experiments and every `wta` command always run those.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
-from preprocessing.raster import Grid, build_layers
-from preprocessing.scenarios import context_from_raster, generate_set, load_map
-from wta_jax.params import Params
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from preprocessing.raster import Grid, build_layers  # noqa: E402
+from preprocessing.scenarios import context_from_raster, generate_set, load_map  # noqa: E402
+from wta_jax.params import Params  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ZUG = os.path.join(HERE, "data", "maps", "zug_bahnhof", "zug_bahnhof.shp")
