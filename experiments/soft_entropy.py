@@ -1,15 +1,21 @@
-"""Which entropy the soft actor-critics (discrete SAC, CrossQ) should regularise: the flattened action's
-(Christodoulou's) or the choice's alone (reserve or which target, ``--entropy branch``).
+"""Why the soft actor-critics (discrete SAC, CrossQ) keep too few units in reserve: short runs of each suspect.
 
-    python experiments/soft_entropy.py                       # 300 updates a run (537,600 env steps)
-    python experiments/soft_entropy.py --updates 1000 --name soft_entropy_1000
+    python experiments/soft_entropy.py                       # the entropy: 300 updates a run (537,600 env steps)
+    python experiments/soft_entropy.py --variants 'sac, flat' 'sac, actor mean' 'crossq, flat' \
+        'crossq, actor mean' --name soft_actor_q              # the twin critics' minimum
 
-Why ask: with the flat entropy, a target reached by ``L`` near-equal paths offers up to ``log L`` more entropy
-than the reserve (one action), so the soft value of sending a unit exceeds that of keeping it by up to
-``alpha log L``; at 1.79 M env steps both algorithms kept 0.8 units a plan in reserve on the validation set,
-the exact optimum about twice as many. Each run is ``wta train --algo A`` at A's defaults but for
-``--entropy``; the table is :mod:`screen`'s (validation set, never the held-out ones), written to
-``experiments/results/<name>.json`` and ``.md``.
+At 1.79 M env steps both algorithms kept 0.8 units a plan in reserve on the validation set, the exact optimum
+about twice as many. Suspects:
+
+* **the entropy** (``--entropy branch``): with the flat entropy, a target reached by ``L`` near-equal paths
+  offers up to ``log L`` more entropy than the reserve (one action), so the soft value of sending a unit
+  exceeds that of keeping it by up to ``alpha log L``;
+* **the twins' minimum** (``--actor-q mean``): the policy reads ``min(Q_1, Q_2)``, the more pessimistic the
+  more the twins disagree, which they do most on actions rarely taken -- and the reserve is one action in
+  about 60.
+
+Each run is ``wta train --algo A`` at A's defaults but for the variant's option; the table is :mod:`screen`'s
+(validation set, never the held-out ones), written to ``experiments/results/<name>.json`` and ``.md``.
 """
 from __future__ import annotations
 
@@ -30,14 +36,17 @@ VARIANTS = {
     "sac, branch": ("sac", ["--entropy", "branch"], "the choice's entropy: reserve or which target"),
     "crossq, flat": ("crossq", ["--entropy", "flat"], ""),
     "crossq, branch": ("crossq", ["--entropy", "branch"], ""),
+    "sac, actor mean": ("sac", ["--actor-q", "mean"], "the policy reads the twins' mean, not their minimum"),
+    "crossq, actor mean": ("crossq", ["--actor-q", "mean"], ""),
 }
+FIRST_SCREEN = list(VARIANTS)[:4]  # the entropy screen of soft_entropy.md
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=300)
     ap.add_argument("--runs", default=None, help="where the runs live (default checkpoints/soft_entropy_UPDATES)")
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=FIRST_SCREEN, choices=list(VARIANTS))
     ap.add_argument("--name", default="soft_entropy", help="results file name in experiments/results/")
     args = ap.parse_args(argv)
     runs = args.runs or os.path.join(ROOT, "checkpoints", f"soft_entropy_{args.updates}")
@@ -45,11 +54,14 @@ def main(argv=None):
     screen.train_variants(runs, args.updates, {name: (algo, opts) for name, (algo, opts, _) in chosen.items()})
     rows, exact_reserve = screen.evaluate_variants(runs, {name: (opts, what) for name, (_, opts, what)
                                                           in chosen.items()})
-    command = f"python experiments/soft_entropy.py --updates {args.updates}" + (
-        f" --name {args.name}" if args.name != "soft_entropy" else "")
+    command = f"python experiments/soft_entropy.py --updates {args.updates}"
+    if args.variants != FIRST_SCREEN:
+        command += " --variants " + " ".join(f"'{v}'" for v in args.variants)
+    if args.name != "soft_entropy":
+        command += f" --name {args.name}"
     print(screen.write_results(
         args.name, args.updates, rows,
-        f"Soft actor-critics' entropy, {args.updates} updates each (`{command}`): mean training final J of the "
+        f"Soft actor-critics' reserves, {args.updates} updates each (`{command}`): mean training final J of the "
         "stochastic episodes, and the greedy plans on the validation set (256 Helsinki s1 scenarios, seed 555); "
         f"the exact optimum keeps {exact_reserve:.2f} units a plan in reserve there."))
 

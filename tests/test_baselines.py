@@ -185,6 +185,14 @@ def test_branch_entropy_is_the_entropy_of_the_choice_with_masks():
         sac.policy_entropy(logp, jnp.asarray(mask), L, "joint")
 
 
+def test_the_policy_reads_the_twins_minimum_or_mean():
+    q = jnp.asarray([[[1.0, 4.0]], [[3.0, 2.0]]])  # [2 twins, 1 state, 2 actions]
+    np.testing.assert_array_equal(sac.twin_q(q), [[1.0, 2.0]])
+    np.testing.assert_array_equal(sac.twin_q(q, "mean"), [[2.0, 3.0]])
+    with pytest.raises(ValueError, match="twin"):
+        sac.twin_q(q, "max")
+
+
 def test_batch_renormalisation_train_and_inference_match_numpy():
     rng = np.random.default_rng(3)
     x = rng.normal(2.0, 3.0, size=(8, 5, 4)).astype(np.float32)

@@ -50,7 +50,7 @@ from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (example_transition, gate, gather, make_buffer, masked_log_softmax, observe,
                                    strong)
 from wta_jax.agents.sac import (init_soft, make_act, next_soft_value, policy_and_temperature, soft_metrics,
-                                soft_target)
+                                soft_target, twin_q)
 from wta_jax.agents.sac import METRICS as SAC_METRICS
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
@@ -149,14 +149,15 @@ def make_parts(cfg, params_model: Params):
             # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
             # this minibatch's statistics (the running ones are left as they are; see the module docstring).
             if cfg.actor_stats == "running":
-                q_now = q_train(critics["params"], critics["batch_stats"], obs, train=False)[0].min(0)
+                q_now = twin_q(q_train(critics["params"], critics["batch_stats"], obs, train=False)[0], cfg.actor_q)
             elif cfg.actor_stats == "joint":
-                q_now = q_train(critics["params"], critics["batch_stats"], both, w_both, rows=rows)[0][:, :b].min(0)
+                q_now = twin_q(q_train(critics["params"], critics["batch_stats"], both, w_both, rows=rows)[0][:, :b],
+                               cfg.actor_q)
             else:
                 w_now = None
                 if cfg.norm_weights:
                     w_now = jax.nn.softmax(actor.apply(r.params, obs, method=actor.logits))
-                q_now = q_train(critics["params"], critics["batch_stats"], obs, w_now)[0].min(0)
+                q_now = twin_q(q_train(critics["params"], critics["batch_stats"], obs, w_now)[0], cfg.actor_q)
             stepped, (a_loss, entropy, h_bar) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs,
                                                                        q_now, alpha)
             delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1, stepped,

@@ -18,7 +18,9 @@ One update:
      alone (``"branch"``): reserve or which target, ``P(t) = sum_l pi(t, l)``, the path left to the critics.
      The flat entropy of a target with ``L`` near-equal paths is up to ``log L`` more than the reserve's
      (one action), so its soft value pays ``alpha log L`` more for sending a unit than for keeping it;
-     the branch entropy, and its target ``share * log(legal choices)``, do not;
+     the branch entropy, and its target ``share * log(legal choices)``, do not. Measured, that bias is not
+     what keeps these policies short of reserves (``experiments/results/soft_entropy.md``): flat is the
+     default;
    * targets: ``Qbar <- (1 - tau) Qbar + tau Q``.
 
 The critics read the option encoder and predict the final cost per action, ``Q = J_now - f(s, a)`` (see
@@ -84,6 +86,15 @@ def soft_value(q_next: chex.Array, logp_next: chex.Array, mask: chex.Array, alph
     (default: the flat one, which makes it ``sum_a pi [Q - alpha log pi]``)."""
     entropy = masked_entropy(logp_next, mask) if entropy is None else entropy
     return jnp.sum(jnp.where(mask, jnp.exp(logp_next) * q_next, 0.0), -1) + alpha * entropy
+
+
+def twin_q(q: chex.Array, how: str = "min") -> chex.Array:
+    """What the policy reads of the twin critics ``q [2, B, A]``: their minimum (SAC's clipped double Q) or their
+    mean (``actor_q="mean"``: the minimum is the more pessimistic where the twins disagree, which is where
+    an action is rarely taken)."""
+    if how not in ("min", "mean"):
+        raise ValueError(f"unknown twin reduction {how!r}; choose min or mean")
+    return q.min(0) if how == "min" else q.mean(0)
 
 
 def soft_target(reward, discount, terminal, v_next) -> chex.Array:
@@ -229,7 +240,7 @@ def make_parts(cfg, params_model: Params):
             (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(r.critic)
             c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic)
             critics = optax.apply_updates(r.critic, c_upd)
-            q_now = q_values(critics, obs).min(0)
+            q_now = twin_q(q_values(critics, obs), cfg.actor_q)
             (params, actor_opt, log_alpha, alpha_opt), (a_loss, entropy, h_bar) = policy_and_temperature(
                 cfg, actor, tx_actor, tx_alpha, r, obs, q_now, alpha)
             tgt = optax.incremental_update(critics, r.critic_target, cfg.tau)
