@@ -72,7 +72,10 @@ def main(argv=None):
         runs = {(a, s): run_folder(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)
                 if os.path.exists(os.path.join(run_folder(a, args.env_steps, s), "params.msgpack"))}
     else:
-        runs = {(a, s): train(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)}
+        # Seed by seed across the algorithms: a study cut short (this CPU needs sessions for the issue's budget)
+        # still has every algorithm at its first seeds.
+        runs = {(a, s): train(a, args.env_steps, s) for s in range(args.seeds) for a in args.algos}
+        runs = {(a, s): runs[a, s] for a in args.algos for s in range(args.seeds)}  # the tables' order
     seeds_of = {a: [s for (b, s) in runs if b == a] for a in args.algos}
     if args.train_only:
         return None
