@@ -208,8 +208,9 @@ class SoftConfig(ReplayConfig):
                               "reserve or which target ('branch'; target: share of log(legal choices); 300-update "
                               "runs: no more units in reserve, gap 18.3 -> 19.4 % SAC, 28.7 -> 41.7 % CrossQ, "
                               "experiments/results/soft_entropy.md)", ["flat", "branch"])
-    actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean",
-                      ["min", "mean"])
+    actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
+                             "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
+                             "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
 
     def network(self):
         from wta_jax.agents.networks import Actor
