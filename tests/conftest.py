@@ -5,7 +5,8 @@ import os
 
 # The suite compiles a few hundred small XLA programs and runs each briefly: compiling is three quarters of its
 # time. XLA's optimisations change how fast a program runs, not what it computes, so the tests (and the
-# subprocesses they start) compile with most of them off: about half the time of the compile-heavy tests.
+# subprocesses they start) compile with most of them off: the compile-heavy tests took half as long, the whole
+# suite 937 s instead of 1,122.
 # `JAX_DISABLE_MOST_OPTIMIZATIONS=0 python -m pytest` runs the suite on fully optimised programs; benchmarks,
 # experiments and every `wta` command always run those.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")

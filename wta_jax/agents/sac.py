@@ -91,7 +91,8 @@ def soft_value(q_next: chex.Array, logp_next: chex.Array, mask: chex.Array, alph
 def twin_q(q: chex.Array, how: str = "min") -> chex.Array:
     """What the policy reads of the twin critics ``q [2, B, A]``: their minimum (SAC's clipped double Q) or their
     mean (``actor_q="mean"``: the minimum is the more pessimistic where the twins disagree, which is where
-    an action is rarely taken)."""
+    an action is rarely taken; measured, it did not change how many units the policies keep in reserve,
+    ``experiments/results/soft_actor_q.md``)."""
     if how not in ("min", "mean"):
         raise ValueError(f"unknown twin reduction {how!r}; choose min or mean")
     return q.min(0) if how == "min" else q.mean(0)
@@ -115,9 +116,7 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
 
     Returns ``(params, actor_opt, log_alpha, alpha_opt)`` after the step and ``(actor loss, entropy [B],
     target entropy [B])``. ``r`` holds ``params``, ``actor_opt``, ``log_alpha``, ``alpha_opt``."""
-    mask = obs.action_mask
-
-    num_paths = obs.options.shape[-2]
+    mask, num_paths = obs.action_mask, obs.options.shape[-2]
 
     def policy_loss(params):
         logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
