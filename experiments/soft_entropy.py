@@ -12,7 +12,10 @@ about twice as many. Suspects:
   exceeds that of keeping it by up to ``alpha log L``;
 * **the twins' minimum** (``--actor-q mean``): the policy reads ``min(Q_1, Q_2)``, the more pessimistic the
   more the twins disagree, which they do most on actions rarely taken -- and the reserve is one action in
-  about 60.
+  about 60;
+* **credit assignment** (``--n-step 3`` or ``7``): the units they never keep are the zh and hq, the first two
+  decisions, whose worth shows only in the final ``J``; one-step soft targets carry it back one step per
+  bootstrap (``--name soft_n_step``).
 
 Each run is ``wta train --algo A`` at A's defaults but for the variant's option; the table is :mod:`screen`'s
 (validation set, never the held-out ones), written to ``experiments/results/<name>.json`` and ``.md``.
@@ -38,6 +41,10 @@ VARIANTS = {
     "crossq, branch": ("crossq", ["--entropy", "branch"], ""),
     "sac, actor mean": ("sac", ["--actor-q", "mean"], "the policy reads the twins' mean, not their minimum"),
     "crossq, actor mean": ("crossq", ["--actor-q", "mean"], ""),
+    "sac, 3-step": ("sac", ["--n-step", "3"], "n-step soft targets (Rainbow's n)"),
+    "sac, 7-step": ("sac", ["--n-step", "7"], "... over the whole s1 episode (7 units)"),
+    "crossq, 3-step": ("crossq", ["--n-step", "3"], ""),
+    "crossq, 7-step": ("crossq", ["--n-step", "7"], ""),
 }
 FIRST_SCREEN = list(VARIANTS)[:4]  # the entropy screen of soft_entropy.md
 

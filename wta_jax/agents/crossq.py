@@ -115,7 +115,8 @@ def make_parts(cfg, params_model: Params):
 
         act = make_act(actor, runner.params)
 
-        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update, 1)
+        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update,
+                                   cfg.n_step)
         b = cfg.batch_size
 
         def grad_step(r: RunnerState, xs):

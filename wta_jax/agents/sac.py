@@ -8,7 +8,9 @@ One update:
 
    * critics: twin ``Q_1, Q_2`` regress on the expected soft target over the next state's legal actions,
      ``y = r + g (1 - terminal) sum_a' pi(a'|s') [min_i Qbar_i(s', a') - alpha log pi(a'|s')]``, with
-     ``Qbar`` the Polyak-averaged target critics;
+     ``Qbar`` the Polyak-averaged target critics (``n_step > 1``: ``r`` the rewards of ``n`` steps, cut at
+     the episode's end, ``g = gamma^n`` and ``s'`` the state ``n`` steps on; the entropy of the states between
+     is left out, as in Rainbow's n-step returns);
    * policy: ``sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]`` over legal actions;
    * temperature: ``alpha (H(pi(.|s)) - Hbar(s))``, the target entropy of a state being a share of the log of
      its number of legal actions, ``Hbar(s) = target_entropy * log |A(s)|`` (a state with one legal action
@@ -218,7 +220,8 @@ def make_parts(cfg, params_model: Params):
 
         act = make_act(actor, runner.params)
 
-        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update, 1)
+        buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update,
+                                   cfg.n_step)
 
         def grad_step(carry, k):
             r = carry

@@ -208,6 +208,8 @@ class SoftConfig(ReplayConfig):
                               "reserve or which target ('branch'; target: share of log(legal choices); 300-update "
                               "runs: no more units in reserve, gap 18.3 -> 19.4 % SAC, 28.7 -> 41.7 % CrossQ, "
                               "experiments/results/soft_entropy.md)", ["flat", "branch"])
+    n_step: int = _f(1, "n of the critics' n-step soft targets (rewards of n steps, cut at episode ends, then the "
+                        "soft value of the state n steps on; the entropy of the states between is left out)")
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
                              "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
                              "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
