@@ -6,7 +6,7 @@ Every run is ``wta train --algo A`` on the 1,000-scenario Helsinki training set 
 a rerun skips the runs that finished. A row holds the mean training final ``J`` (stochastic episodes) over
 updates 41-50, 91-100 and the last 10, the critic loss of the last 10 updates and its largest after the first
 tenth of the run, the greedy plans' gap with and without the cover guard, and the units kept in reserve per
-plan (beside the exact optimum's).
+plan, all and the zh + hq among them (beside the exact optimum's).
 """
 from __future__ import annotations
 
@@ -41,14 +41,16 @@ def train_variants(runs: str, updates: int, variants: dict) -> None:
                             "--out", out, *options], check=True)
 
 
-def evaluate_variants(runs: str, variants: dict) -> tuple[list[dict], float]:
+def evaluate_variants(runs: str, variants: dict) -> tuple[list[dict], tuple[float, float]]:
     """One row per variant ``name -> (options, what)`` (see the module docstring), and the units the exact
-    optimum keeps in reserve per plan."""
+    optimum keeps in reserve per plan: all, and zh + hq."""
     from wta_jax.evaluate import gap_to_exact
+    from wta_jax.params import HQ, ZH
     from wta_jax.plan import load_policy, plan_set
 
     valid = make_set(None, "s1", 256, 555, os.path.join(RESULTS, "sets", "valid_s1_256_555.npz"))
     p, data, exact = load(valid)
+    gain_units = np.isin(np.asarray(data.scen.unit_type), (ZH, HQ))  # the zh and hq: their group's gain
     rows = []
     for name, (options, what) in variants.items():
         out = os.path.join(runs, folder(name))
@@ -68,9 +70,12 @@ def evaluate_variants(runs: str, variants: dict) -> tuple[list[dict], float]:
             row[f"{key}_feasible"], row[f"{key}_gap"] = g["feasible"], g["mean_gap"]
             if guard:
                 row["reserve_per_scenario"] = float((t < 0).sum(1).mean())
+                row["zh_hq_reserve_per_scenario"] = float(((t < 0) & gain_units).sum(1).mean())
         rows.append(row)
         print(row, flush=True)
-    return rows, float((np.asarray(exact.target)[np.asarray(exact.found)] < 0).sum(1).mean())
+    found = np.asarray(exact.found)
+    res = np.asarray(exact.target)[found] < 0
+    return rows, (float(res.sum(1).mean()), float((res & gain_units[found]).sum(1).mean()))
 
 
 def write_results(name: str, updates: int, rows: list[dict], intro: str) -> str:
@@ -79,13 +84,14 @@ def write_results(name: str, updates: int, rows: list[dict], intro: str) -> str:
         json.dump({"updates": updates, "rows": rows}, fh, indent=2)
     lines = [intro, "",
              "| variant | options | J, updates 41-50 | 91-100 | last 10 | critic loss, last 10 | max | greedy gap "
-             "(guard) | reserve per plan | feasible without guard | gap without guard |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "(guard) | reserve per plan | of them zh + hq | feasible without guard | gap without guard |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['variant']} | `{r['options']}` | {r['J_41_50']:.2f} | {r['J_91_100']:.2f} | "
                      f"{r['J_last10']:.2f} | {r['critic_loss_last10']:.3g} | {r['critic_loss_max']:.3g} | "
                      f"{100 * r['guarded_gap']:.2f} % | {r['reserve_per_scenario']:.2f} | "
-                     f"{r['unguarded_feasible']:.1%} | {100 * r['unguarded_gap']:.2f} % |")
+                     f"{r['zh_hq_reserve_per_scenario']:.2f} | {r['unguarded_feasible']:.1%} | "
+                     f"{100 * r['unguarded_gap']:.2f} % |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(RESULTS, name + ".md"), "w") as fh:
         fh.write(text)

@@ -59,7 +59,7 @@ def main(argv=None):
     runs = args.runs or os.path.join(ROOT, "checkpoints", f"soft_entropy_{args.updates}")
     chosen = {name: VARIANTS[name] for name in args.variants}
     screen.train_variants(runs, args.updates, {name: (algo, opts) for name, (algo, opts, _) in chosen.items()})
-    rows, exact_reserve = screen.evaluate_variants(runs, {name: (opts, what) for name, (_, opts, what)
+    rows, (exact_reserve, exact_gain) = screen.evaluate_variants(runs, {name: (opts, what) for name, (_, opts, what)
                                                           in chosen.items()})
     command = f"python experiments/soft_entropy.py --updates {args.updates}"
     if args.variants != FIRST_SCREEN:
@@ -70,7 +70,8 @@ def main(argv=None):
         args.name, args.updates, rows,
         f"Soft actor-critics' reserves, {args.updates} updates each (`{command}`): mean training final J of the "
         "stochastic episodes, and the greedy plans on the validation set (256 Helsinki s1 scenarios, seed 555); "
-        f"the exact optimum keeps {exact_reserve:.2f} units a plan in reserve there."))
+        f"the exact optimum keeps {exact_reserve:.2f} units a plan in reserve there, {exact_gain:.2f} of them zh "
+        "or hq."))
 
 
 if __name__ == "__main__":
