@@ -133,6 +133,7 @@ def quick(tmp_path_factory):
     args = ["--budget", "quick", "--runs", str(base / "runs"), "--results", str(base / "results")]
     yield plasticity.main([*args, "--conditions", *QUICK_CONDITIONS]), base
     plasticity.programs.cache_clear()  # the compiled programs are not needed by later modules
+    jax.clear_caches()
 
 
 def test_quick_study_files_and_schema(quick):
