@@ -209,7 +209,9 @@ class SoftConfig(ReplayConfig):
                               "runs: no more units in reserve, gap 18.3 -> 19.4 % SAC, 28.7 -> 41.7 % CrossQ, "
                               "experiments/results/soft_entropy.md)", ["flat", "branch"])
     n_step: int = _f(1, "n of the critics' n-step soft targets (rewards of n steps, cut at episode ends, then the "
-                        "soft value of the state n steps on; the entropy of the states between is left out)")
+                        "soft value of the state n steps on; the entropy of the states between is left out; "
+                        "300-update runs: gap 18.3 -> 74.2 / 33.0 % SAC at 3 / 7, 28.7 -> 25.1 / 18.3 % CrossQ, "
+                        "experiments/results/soft_n_step.md)")
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
                              "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
                              "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
