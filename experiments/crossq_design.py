@@ -91,11 +91,7 @@ def main(argv=None):
         name: ("crossq", opts + ([] if "--policy-delay" in opts else ["--policy-delay", "3"]))
         for name, (opts, _) in chosen.items()})
     rows, _ = screen.evaluate_variants(args.runs, chosen)
-    command = "python experiments/crossq_design.py" + (f" --updates {args.updates}" if args.updates != 150 else "")
-    if args.variants != FIRST_SCREEN:
-        command += " --variants " + " ".join(f"'{v}'" for v in args.variants)
-    if args.name != "crossq_design":
-        command += f" --name {args.name}"
+    command = screen.command("crossq_design.py", args, 150, FIRST_SCREEN, "crossq_design")
     print(screen.write_results(
         args.name, args.updates, rows,
         f"CrossQ critic designs, {args.updates} updates each (`{command}`): mean training final J of the "

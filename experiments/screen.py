@@ -78,6 +78,15 @@ def evaluate_variants(runs: str, variants: dict) -> tuple[list[dict], tuple[floa
     return rows, (float(res.sum(1).mean()), float((res & gain_units[found]).sum(1).mean()))
 
 
+def command(script: str, args, default_updates: int, first_screen: list[str], default_name: str) -> str:
+    """The command line that reproduces a screen: ``python experiments/<script>`` and the options of ``args``
+    (``updates``, ``variants``, ``name``) that differ from the script's defaults."""
+    line = f"python experiments/{script}" + (f" --updates {args.updates}" if args.updates != default_updates else "")
+    if args.variants != first_screen:
+        line += " --variants " + " ".join(f"'{v}'" for v in args.variants)
+    return line + (f" --name {args.name}" if args.name != default_name else "")
+
+
 def write_results(name: str, updates: int, rows: list[dict], intro: str) -> str:
     """``experiments/results/<name>.json`` and ``.md`` (``intro``, then the table); returns the Markdown."""
     with open(os.path.join(RESULTS, name + ".json"), "w") as fh:

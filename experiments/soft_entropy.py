@@ -61,11 +61,7 @@ def main(argv=None):
     screen.train_variants(runs, args.updates, {name: (algo, opts) for name, (algo, opts, _) in chosen.items()})
     rows, (exact_reserve, exact_gain) = screen.evaluate_variants(runs, {name: (opts, what) for name, (_, opts, what)
                                                           in chosen.items()})
-    command = f"python experiments/soft_entropy.py --updates {args.updates}"
-    if args.variants != FIRST_SCREEN:
-        command += " --variants " + " ".join(f"'{v}'" for v in args.variants)
-    if args.name != "soft_entropy":
-        command += f" --name {args.name}"
+    command = screen.command("soft_entropy.py", args, 300, FIRST_SCREEN, "soft_entropy")
     print(screen.write_results(
         args.name, args.updates, rows,
         f"Soft actor-critics' reserves, {args.updates} updates each (`{command}`): mean training final J of the "
