@@ -401,11 +401,11 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                          f"plan takes the best legal action by Q); plan it greedily, with --starts for more plans")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
-    # Greedy plans of the whole set, then one guarded re-run of all those that ended infeasible (a few % of a
-    # trained policy's: one small batch for the set, not one per rollout batch).
-    greedy = [np.array(x) for start in range(0, s, batch) for x in greedy_batch(
-        policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)), False)]
-    target, path, ok = (np.concatenate(greedy[i::3]) for i in range(3))
+    # Greedy plans of the whole set, then one guarded re-run of all those that ended infeasible (in batches of
+    # their own, not one small call per rollout batch).
+    greedy = [greedy_batch(policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)), False)
+              for start in range(0, s, batch)]
+    target, path, ok = (np.concatenate([np.asarray(part) for part in parts]) for parts in zip(*greedy))
     if guard:
         _guarded_greedy(policy, p, data, np.arange(s), target, path, ok, batch)
     batch = max(1, batch // max(samples + starts - 1, 1))

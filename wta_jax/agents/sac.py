@@ -53,6 +53,13 @@ CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 ENTROPIES = ("flat", "branch")
 
 
+def choice_mask(mask: chex.Array, num_paths: int) -> chex.Array:
+    """``[B, 1 + K]``: which choices are legal, the reserve and each target with a legal path
+    (``mask [B, 1 + K L]``)."""
+    lead = mask.shape[:-1]
+    return jnp.concatenate([mask[..., :1], mask[..., 1:].reshape(*lead, -1, num_paths).any(-1)], -1)
+
+
 def branch_log_probs(logp: chex.Array, mask: chex.Array, num_paths: int) -> tuple[chex.Array, chex.Array]:
     """The policy's marginal over the choice, reserve or target ``t`` (``P(t) = sum_l pi(t, l)``):
     ``(log P [B, 1 + K], legal [B, 1 + K])``, ``log P`` 0 where the choice has no legal action.
@@ -67,7 +74,7 @@ def branch_log_probs(logp: chex.Array, mask: chex.Array, num_paths: int) -> tupl
     """
     lead = logp.shape[:-1]
     opt = jnp.where(mask[..., 1:], logp[..., 1:], -1e30).reshape(*lead, -1, num_paths)  # finite: safe gradients
-    legal = jnp.concatenate([mask[..., :1], mask[..., 1:].reshape(*lead, -1, num_paths).any(-1)], -1)
+    legal = choice_mask(mask, num_paths)
     lp = jnp.concatenate([logp[..., :1], jax.nn.logsumexp(opt, -1)], -1)
     return jnp.where(legal, lp, 0.0), legal
 
@@ -148,7 +155,7 @@ def target_entropy(mask: chex.Array, share: float, num_paths: int = 1, kind: str
     """``Hbar(s) = share * log(number of legal actions)`` (``"branch"``: of legal choices, reserve or a target
     with a legal path), ``[B]``."""
     if kind == "branch":
-        mask = jnp.concatenate([mask[..., :1], mask[..., 1:].reshape(*mask.shape[:-1], -1, num_paths).any(-1)], -1)
+        mask = choice_mask(mask, num_paths)
     return share * jnp.log(jnp.maximum(mask.sum(-1), 1).astype(jnp.float32))
 
 
