@@ -15,7 +15,13 @@ about twice as many. Suspects:
   about 60;
 * **credit assignment** (``--n-step 3`` or ``7``): the units they never keep are the zh and hq, the first two
   decisions, whose worth shows only in the final ``J``; one-step soft targets carry it back one step per
-  bootstrap (``--name soft_n_step``).
+  bootstrap (``--name soft_n_step``);
+* **exploration** (``--explore 0.1`` or ``0.3``): at a temperature near 0.01 the actor is almost greedy in ``Q``;
+  once keeping the zh looks bad it is hardly tried again, and nothing corrects the estimate. A share of the
+  rollout's actions is a uniformly random legal choice, reserve or a target (``--name soft_explore``);
+* **the actor's loss** (``--actor-loss forward-kl``): ``experiments/soft_reserve_probe.py`` found the critics
+  rating the zh's reserve best while the actor gives it ``e^-20``, where SAC's reverse-KL gradient vanishes;
+  the forward KL's does not (``--name soft_actor_loss``).
 
 Each run is ``wta train --algo A`` at A's defaults but for the variant's option; the table is :mod:`screen`'s
 (validation set, never the held-out ones), written to ``experiments/results/<name>.json`` and ``.md``.
@@ -45,6 +51,12 @@ VARIANTS = {
     "sac, 7-step": ("sac", ["--n-step", "7"], "... over the whole s1 episode (7 units)"),
     "crossq, 3-step": ("crossq", ["--n-step", "3"], ""),
     "crossq, 7-step": ("crossq", ["--n-step", "7"], ""),
+    "sac, explore 0.1": ("sac", ["--explore", "0.1"], "a tenth of the actions a uniformly random legal choice"),
+    "sac, explore 0.3": ("sac", ["--explore", "0.3"], "... three tenths"),
+    "crossq, explore 0.1": ("crossq", ["--explore", "0.1"], ""),
+    "crossq, explore 0.3": ("crossq", ["--explore", "0.3"], ""),
+    "sac, forward kl": ("sac", ["--actor-loss", "forward-kl"], "the actor fits softmax(Q / alpha) (forward KL)"),
+    "crossq, forward kl": ("crossq", ["--actor-loss", "forward-kl"], ""),
 }
 FIRST_SCREEN = list(VARIANTS)[:4]  # the entropy screen of soft_entropy.md
 

@@ -13,8 +13,8 @@ import pytest
 from wta_jax import agents
 from wta_jax.agents import rainbow, sac
 from wta_jax.agents.networks import BatchRenorm
-from wta_jax.agents.replay import (collect_episodes, example_transition, make_buffer, masked_argmax,
-                                   masked_entropy, masked_log_softmax, n_step_windows, observe)
+from wta_jax.agents.replay import (collect_episodes, example_transition, first_observation, make_buffer,
+                                   masked_argmax, masked_entropy, masked_log_softmax, n_step_windows, observe)
 from wta_jax.plan import load_policy, plan_set
 from wta_jax.training.config import config_class
 from wta_jax.training.driver import Trainer, train_run
@@ -185,6 +185,67 @@ def test_branch_entropy_is_the_entropy_of_the_choice_with_masks():
         sac.policy_entropy(logp, jnp.asarray(mask), L, "joint")
 
 
+def test_exploration_draws_a_legal_choice_uniformly_then_a_legal_path(small):
+    """``explore``: reserve or a target with a legal path, each equally likely, then one of its legal paths
+    (against the counts of NumPy's enumeration); an acting network with ``explore`` takes legal actions only."""
+    mask = np.array([[1, 1, 1, 0, 1, 0, 0], [0, 0, 0, 1, 0, 1, 1], [1, 0, 0, 0, 0, 0, 0]], bool)  # L = 2, K = 3
+    want = np.zeros(mask.shape)
+    for b in range(3):
+        choices = [[0]] * bool(mask[b, 0]) + [[1 + 2 * t + l for l in range(2) if mask[b, 1 + 2 * t + l]]
+                                              for t in range(3)]
+        choices = [c for c in choices if c]
+        for c in choices:
+            want[b, c] = 1.0 / (len(choices) * len(c))
+    got = np.exp(np.asarray(sac.uniform_choice_logits(jnp.asarray(mask), 2)))
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
+    p, data = small
+    cfg = tiny("sac", explore=0.5)
+    env = cfg.policy_env(p, data)
+    net = cfg.network()
+    params = net.init(jax.random.PRNGKey(0), first_observation(env), method=net.logits)
+    _, _, (actions, masks) = jax.jit(lambda k: collect_episodes(env, sac.make_act(net, params, 0.5), k,
+                                                                jnp.arange(3), 1, 1.0))(jax.random.PRNGKey(1))
+    assert np.take_along_axis(np.asarray(masks), np.asarray(actions)[..., None], -1).all()
+    with pytest.raises(ValueError, match="explore"):
+        tiny("sac", explore=1.0)
+    with pytest.raises(ValueError, match="actor_loss"):
+        tiny("crossq", actor_loss="forward")
+
+
+def test_forward_kl_actor_loss_against_numpy_and_where_the_reverse_kl_vanishes():
+    """``actor_loss="forward-kl"``: the cross-entropy of ``softmax(Q / alpha)`` over legal actions and its logit
+    gradient ``pi - p*`` (NumPy); on an action the actor has all but ruled out and the critics rate best, SAC's
+    reverse-KL gradient is ~0 and the forward KL's is ~-p*."""
+    rng = np.random.default_rng(5)
+    logits = rng.normal(size=(3, 5)).astype(np.float32)
+    mask = np.array([[1, 1, 1, 0, 1], [0, 0, 0, 1, 1], [1, 0, 0, 0, 0]], bool)
+    q = rng.normal(size=(3, 5)).astype(np.float32)
+    alpha = 0.3
+
+    def np_softmax(x, m):
+        e = np.where(m, np.exp(x - x[m].max()), 0.0)
+        return e / e.sum()
+
+    pi = np.stack([np_softmax(logits[b], mask[b]) for b in range(3)])
+    target = np.stack([np_softmax(q[b] / alpha, mask[b]) for b in range(3)])
+    want = -np.mean([np.sum(target[b][mask[b]] * np.log(pi[b][mask[b]])) for b in range(3)])
+
+    def loss(lg):
+        return sac.boltzmann_cross_entropy(masked_log_softmax(lg, jnp.asarray(mask)), jnp.asarray(q),
+                                           jnp.asarray(mask), alpha)
+
+    np.testing.assert_allclose(float(loss(jnp.asarray(logits))), want, rtol=1e-5)
+    grad = np.asarray(jax.grad(loss)(jnp.asarray(logits)))
+    np.testing.assert_allclose(np.where(mask, grad, 0.0), np.where(mask, (pi - target) / 3, 0.0), atol=1e-6)
+    # The reserve (action 0) ruled out by the actor, rated best by the critics.
+    lg = jnp.asarray([[-30.0, 1.0, 1.0, 1.0, 1.0]])
+    qq, m1 = jnp.asarray([[1.0, 0.0, 0.0, 0.0, 0.0]]), jnp.ones((1, 5), bool)
+    rev = jax.grad(lambda x: sac.actor_loss(masked_log_softmax(x, m1), qq, m1, alpha))(lg)
+    fwd = jax.grad(lambda x: sac.boltzmann_cross_entropy(masked_log_softmax(x, m1), qq, m1, alpha))(lg)
+    p_star = float(jax.nn.softmax(qq[0] / alpha)[0])
+    assert abs(float(rev[0, 0])) < 1e-10 and float(fwd[0, 0]) == pytest.approx(-p_star, rel=1e-5)
+
+
 def test_the_policy_reads_the_twins_minimum_or_mean():
     q = jnp.asarray([[[1.0, 4.0]], [[3.0, 2.0]]])  # [2 twins, 1 state, 2 actions]
     np.testing.assert_array_equal(sac.twin_q(q), [[1.0, 2.0]])
@@ -239,7 +300,6 @@ def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
     """CrossQ's critic ('shared'): the reserve's hidden units are normalised with the options' statistics and
     read by the same output layer; the statistics count only legal actions, weighted when weights are given."""
     from wta_jax.agents.networks import OptionQ
-    from wta_jax.agents.replay import first_observation
 
     p, data = small
     cfg = tiny("crossq")

@@ -113,7 +113,7 @@ def make_parts(cfg, params_model: Params):
         env = cfg.policy_env(params_model, data)
         key, k_idx, k_roll, k_learn = jax.random.split(runner.key, 4)
 
-        act = make_act(actor, runner.params)
+        act = make_act(actor, runner.params, cfg.explore)
 
         buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update,
                                    cfg.n_step)

@@ -11,7 +11,9 @@ One update:
      ``Qbar`` the Polyak-averaged target critics (``n_step > 1``: ``r`` the rewards of ``n`` steps, cut at
      the episode's end, ``g = gamma^n`` and ``s'`` the state ``n`` steps on; the entropy of the states between
      is left out, as in Rainbow's n-step returns);
-   * policy: ``sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]`` over legal actions;
+   * policy: ``sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]`` over legal actions (``actor_loss
+     "reverse-kl"``, SAC's), or the cross-entropy of the critics' Boltzmann policy ``softmax(Q / alpha)``
+     (``"forward-kl"``; see :func:`boltzmann_cross_entropy` for why);
    * temperature: ``alpha (H(pi(.|s)) - Hbar(s))``, the target entropy of a state being a share of the log of
      its number of legal actions, ``Hbar(s) = target_entropy * log |A(s)|`` (a state with one legal action
      has target 0, which any policy meets; a fixed share of ``log |A|`` would ask for entropy where there is
@@ -120,6 +122,32 @@ def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Ar
     return jnp.mean(-jnp.sum(jnp.where(mask, jnp.exp(logp) * q, 0.0), -1) - alpha * entropy)
 
 
+ACTOR_LOSSES = ("reverse-kl", "forward-kl")
+
+
+def boltzmann_cross_entropy(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
+    """``mean_s [-sum_a p*(a|s) log pi(a|s)]``, ``p* = softmax(Q / alpha)`` over legal actions (held fixed): the
+    forward KL from the critics' Boltzmann policy to the actor, up to a constant (``actor_loss="forward-kl"``).
+
+    SAC's actor loss (:func:`actor_loss`) is the *reverse* KL ``KL(pi || p*)``: its gradient in the logit of
+    action ``a`` is ``pi(a) (log pi(a) - log p*(a) - KL)``, which vanishes with ``pi(a)`` -- an action the
+    actor has all but ruled out stays ruled out whatever the critics learn of it. Measured here: after 300
+    updates SAC's critics rate keeping the zh in reserve best at the first step of 80 % of the validation
+    scenarios, while the actor gives it ``e^-20`` (``experiments/results/soft_reserve_probe.md``). The forward
+    KL's gradient is ``pi(a) - p*(a)``: it pulls up every action the critics rate, however unlikely it is.
+
+    Example:
+        >>> logp = jnp.log(jnp.array([[1e-9, 0.5, 0.5]]))  # the reserve all but ruled out, the critics prefer it
+        >>> q = jnp.array([[1.0, 0.0, 0.0]])
+        >>> mask = jnp.ones((1, 3), bool)
+        >>> g = jax.grad(lambda lp: boltzmann_cross_entropy(jax.nn.log_softmax(lp), q, mask, 0.1))(logp)
+        >>> bool(g[0, 0] < -0.99)  # pi - p* on the reserve: about -1
+        True
+    """
+    target = jax.nn.softmax(jnp.where(mask, jax.lax.stop_gradient(q) / alpha, -jnp.inf), -1)
+    return -jnp.mean(jnp.sum(jnp.where(mask, target * logp, 0.0), -1))
+
+
 def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.Array, alpha: chex.Array):
     """One step of the policy and of the temperature against fixed critic values ``q_now [B, A]``.
 
@@ -130,6 +158,8 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
     def policy_loss(params):
         logp = masked_log_softmax(actor.apply(params, obs, method=actor.logits), mask)
         entropy = policy_entropy(logp, mask, num_paths, cfg.entropy)
+        if cfg.actor_loss == "forward-kl":
+            return boltzmann_cross_entropy(logp, q_now, mask, alpha), entropy
         return actor_loss(logp, q_now, mask, alpha, entropy), entropy
 
     (a_loss, entropy), a_grads = jax.value_and_grad(policy_loss, has_aux=True)(r.params)
@@ -182,9 +212,40 @@ def init_soft(cfg, actor, critic, key: chex.PRNGKey, env):
 
 
 
-def make_act(actor, params):
-    """``act(key, obs [E]) -> action [E]`` drawn from the masked categorical policy."""
-    return lambda key, obs: jax.random.categorical(key, actor.apply(params, obs, method=actor.logits))
+def uniform_choice_logits(mask: chex.Array, num_paths: int) -> chex.Array:
+    """``[B, 1 + K L]`` logits of uniform exploration over the *choice*: reserve or a target with a legal path,
+    each with probability ``1 / (legal choices)``, then a legal path of the target uniformly (``mask
+    [B, 1 + K L]``). Uniform over the flat actions would keep the reserve one time in ``1 + K L``.
+
+    Example:
+        >>> mask = jnp.array([[True, True, True, True, False]])  # reserve, target 0 by 2 paths, target 1 by 1
+        >>> [round(float(p), 3) for p in jnp.exp(uniform_choice_logits(mask, 2))[0]]
+        [0.333, 0.167, 0.167, 0.333, 0.0]
+    """
+    lead = mask.shape[:-1]
+    legal = choice_mask(mask, num_paths)
+    n_choices = jnp.maximum(legal.sum(-1, keepdims=True), 1).astype(jnp.float32)
+    per_target = mask[..., 1:].reshape(*lead, -1, num_paths).sum(-1, keepdims=True)
+    per_action = jnp.concatenate([jnp.ones((*lead, 1)), jnp.broadcast_to(
+        per_target, (*lead, per_target.shape[-2], num_paths)).reshape(*lead, -1)], -1)
+    return jnp.where(mask, -jnp.log(n_choices) - jnp.log(jnp.maximum(per_action, 1.0)), -jnp.inf)
+
+
+def make_act(actor, params, explore: float = 0.0):
+    """``act(key, obs [E]) -> action [E]`` drawn from the masked categorical policy; with ``explore > 0``,
+    each action is instead, with that probability, a uniformly random legal choice
+    (:func:`uniform_choice_logits`). The targets are off-policy either way: exploration only changes what the
+    buffer holds."""
+    def act(key, obs):
+        logits = actor.apply(params, obs, method=actor.logits)
+        if explore == 0.0:  # static: the default program is the one without exploration
+            return jax.random.categorical(key, logits)
+        k_pi, k_mix, k_u = jax.random.split(key, 3)
+        explored = jax.random.categorical(k_u, uniform_choice_logits(obs.action_mask, obs.options.shape[-2]))
+        on_policy = jax.random.categorical(k_pi, logits)
+        return jnp.where(jax.random.bernoulli(k_mix, explore, on_policy.shape), explored, on_policy)
+
+    return act
 
 
 
@@ -225,7 +286,7 @@ def make_parts(cfg, params_model: Params):
         env = cfg.policy_env(params_model, data)
         key, k_idx, k_roll, k_learn = jax.random.split(runner.key, 4)
 
-        act = make_act(actor, runner.params)
+        act = make_act(actor, runner.params, cfg.explore)
 
         buf, stats, learn = gather(cfg, env, act, k_idx, k_roll, buffer, runner.buffer, runner.update,
                                    cfg.n_step)

@@ -215,6 +215,20 @@ class SoftConfig(ReplayConfig):
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
                              "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
                              "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
+    actor_loss: str = _f("reverse-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
+                                       "softmax(Q / alpha) ('reverse-kl'; its gradient vanishes on actions the "
+                                       "actor has ruled out) or the forward KL, the cross-entropy of that policy "
+                                       "('forward-kl')", ["reverse-kl", "forward-kl"])
+    explore: float = _f(0.0, "share of the rollout's actions drawn as a uniformly random legal choice (reserve or "
+                             "a target, then one of its legal paths) instead of from the policy; the critics' "
+                             "targets stay the policy's")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 <= self.explore < 1.0:
+            raise ValueError(f"explore must be in [0, 1), not {self.explore}")
+        if self.actor_loss not in ("reverse-kl", "forward-kl"):
+            raise ValueError(f"unknown actor_loss {self.actor_loss!r}; choose reverse-kl or forward-kl")
 
     def network(self):
         from wta_jax.agents.networks import Actor
