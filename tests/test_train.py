@@ -390,7 +390,7 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     set_path = tmp_path / "z.npz"
     write_set(str(set_path), zug_set)
     out = tmp_path / "plans.json"
-    assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--temperature", "2.0",
+    assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--temperature", "5.0",
                      "--out", str(out)]) == 0
     assert len(json.loads(out.read_text())) == zug_set["unit_type"].shape[0]
     assert wta_main(["plan", "--set", str(set_path), "--samples", "4", "--sampling", "joint",

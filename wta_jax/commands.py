@@ -277,7 +277,7 @@ class PlanConfig:
     set: str = _f("scenarios.npz", "scenario set (.npz)")
     out: str = _f("plans.json", "output plan file (JSON)")
     samples: int = _f(0, "0: greedy decoding; S: best of the greedy plan and S sampled rollouts")
-    temperature: float = _f(10.0, "sampling temperature of the --samples rollouts (> 1: more diverse; the "
+    temperature: float = _f(2.0, "sampling temperature of the --samples rollouts (> 1: more diverse; the "
                                  "default is wta_jax.plan.SAMPLE_TEMPERATURE)")
     sampling: str = _f("target", "target: sample who goes where, take the best path; joint: sample (target, path)",
                        ["target", "joint"])

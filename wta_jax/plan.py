@@ -83,7 +83,9 @@ def load_policy(path: str | None = None) -> Policy:
 
 
 SAMPLING = ("target", "joint")
-SAMPLE_TEMPERATURE = 10.0  # of the target branch; chosen on a validation set (experiments/evaluate_policy.py)
+# Of the target branch; chosen for the shipped policy on validation sets (best of 64 on s1 / s2 at T = 1, 2, 3, 5,
+# 10: 0.38 / 0.75, 0.21 / 0.57, 0.20 / 0.66, 0.24 / 0.98, 0.50 / 1.80 %; experiments/results/best_of_64.md).
+SAMPLE_TEMPERATURE = 2.0
 
 
 def sample_action(key: chex.PRNGKey, logits: chex.Array, num_paths: int, temperature: float,
