@@ -89,8 +89,9 @@ def command(script: str, args, default_updates: int, first_screen: list[str], de
 
 def write_results(name: str, updates: int, rows: list[dict], intro: str) -> str:
     """``experiments/results/<name>.json`` and ``.md`` (``intro``, then the table); returns the Markdown."""
-    with open(os.path.join(RESULTS, name + ".json"), "w") as fh:
-        json.dump({"updates": updates, "rows": rows}, fh, indent=2)
+    from wta_jax.io import atomic_write_text
+
+    atomic_write_text(os.path.join(RESULTS, name + ".json"), json.dumps({"updates": updates, "rows": rows}, indent=2))
     lines = [intro, "",
              "| variant | options | J, updates 41-50 | 91-100 | last 10 | critic loss, last 10 | max | greedy gap "
              "(guard) | reserve per plan | of them zh + hq | feasible without guard | gap without guard |",
@@ -102,6 +103,5 @@ def write_results(name: str, updates: int, rows: list[dict], intro: str) -> str:
                      f"{r['zh_hq_reserve_per_scenario']:.2f} | {r['unguarded_feasible']:.1%} | "
                      f"{100 * r['unguarded_gap']:.2f} % |")
     text = "\n".join(lines) + "\n"
-    with open(os.path.join(RESULTS, name + ".md"), "w") as fh:
-        fh.write(text)
+    atomic_write_text(os.path.join(RESULTS, name + ".md"), text)
     return text

@@ -57,6 +57,9 @@ VARIANTS = {
     "crossq, explore 0.3": ("crossq", ["--explore", "0.3"], ""),
     "sac, forward kl": ("sac", ["--actor-loss", "forward-kl"], "the actor fits softmax(Q / alpha) (forward KL)"),
     "crossq, forward kl": ("crossq", ["--actor-loss", "forward-kl"], ""),
+    "sac, forward kl, explore 0.3": ("sac", ["--actor-loss", "forward-kl", "--explore", "0.3"],
+                                     "both: the critics see the reserve taken, the actor follows them"),
+    "crossq, forward kl, explore 0.3": ("crossq", ["--actor-loss", "forward-kl", "--explore", "0.3"], ""),
 }
 FIRST_SCREEN = list(VARIANTS)[:4]  # the entropy screen of soft_entropy.md
 
