@@ -122,9 +122,6 @@ def actor_loss(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Ar
     return jnp.mean(-jnp.sum(jnp.where(mask, jnp.exp(logp) * q, 0.0), -1) - alpha * entropy)
 
 
-ACTOR_LOSSES = ("reverse-kl", "forward-kl")
-
-
 def boltzmann_cross_entropy(logp: chex.Array, q: chex.Array, mask: chex.Array, alpha: chex.Array) -> chex.Array:
     """``mean_s [-sum_a p*(a|s) log pi(a|s)]``, ``p* = softmax(Q / alpha)`` over legal actions (held fixed): the
     forward KL from the critics' Boltzmann policy to the actor, up to a constant (``actor_loss="forward-kl"``).
