@@ -185,9 +185,9 @@ def test_branch_entropy_is_the_entropy_of_the_choice_with_masks():
         sac.policy_entropy(logp, jnp.asarray(mask), L, "joint")
 
 
-def test_exploration_draws_a_legal_choice_uniformly_then_a_legal_path(small):
+def test_exploration_draws_a_legal_choice_uniformly_then_a_legal_path():
     """``explore``: reserve or a target with a legal path, each equally likely, then one of its legal paths
-    (against the counts of NumPy's enumeration); an acting network with ``explore`` takes legal actions only."""
+    (against the counts of NumPy's enumeration; the learning test rolls out an exploring actor)."""
     mask = np.array([[1, 1, 1, 0, 1, 0, 0], [0, 0, 0, 1, 0, 1, 1], [1, 0, 0, 0, 0, 0, 0]], bool)  # L = 2, K = 3
     want = np.zeros(mask.shape)
     for b in range(3):
@@ -198,14 +198,6 @@ def test_exploration_draws_a_legal_choice_uniformly_then_a_legal_path(small):
             want[b, c] = 1.0 / (len(choices) * len(c))
     got = np.exp(np.asarray(sac.uniform_choice_logits(jnp.asarray(mask), 2)))
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
-    p, data = small
-    cfg = tiny("sac", explore=0.5)
-    env = cfg.policy_env(p, data)
-    net = cfg.network()
-    params = net.init(jax.random.PRNGKey(0), first_observation(env), method=net.logits)
-    _, _, (actions, masks) = jax.jit(lambda k: collect_episodes(env, sac.make_act(net, params, 0.5), k,
-                                                                jnp.arange(3), 1, 1.0))(jax.random.PRNGKey(1))
-    assert np.take_along_axis(np.asarray(masks), np.asarray(actions)[..., None], -1).all()
     with pytest.raises(ValueError, match="explore"):
         tiny("sac", explore=1.0)
     with pytest.raises(ValueError, match="actor_loss"):
@@ -417,12 +409,14 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
             plan_set(pa, p, data, samples=4)
     else:
         plan_set(pa, p, data, samples=4, key=jax.random.PRNGKey(0))
-    # Masks: the trained network's own acting never takes an illegal action.
+    # Masks: the trained network's own acting never takes an illegal action (the soft actor-critics' with
+    # half the actions exploring, --explore).
     module = agents.get(algo)
     env = cfg.policy_env(p, data)
     net = cfg.network()
-    _, _, (actions, masks) = jax.jit(lambda k: collect_episodes(env, module.make_act(net, pa.params), k,
-                                                                jnp.arange(3), 1, 1.0))(jax.random.PRNGKey(1))
+    act = module.make_act(net, pa.params) if algo == "rainbow" else module.make_act(net, pa.params, 0.5)
+    _, _, (actions, masks) = jax.jit(lambda k: collect_episodes(env, act, k, jnp.arange(3), 1, 1.0))(
+        jax.random.PRNGKey(1))
     assert np.take_along_axis(np.asarray(masks), np.asarray(actions)[..., None], -1).all()
 
 
