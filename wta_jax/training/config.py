@@ -218,10 +218,12 @@ class SoftConfig(ReplayConfig):
     actor_loss: str = _f("reverse-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
                                        "softmax(Q / alpha) ('reverse-kl'; its gradient vanishes on actions the "
                                        "actor has ruled out) or the forward KL, the cross-entropy of that policy "
-                                       "('forward-kl')", ["reverse-kl", "forward-kl"])
+                                       "('forward-kl'; 300-update runs: gap 18.3 -> 19.9 % SAC, 28.7 -> 25.9 % "
+                                       "CrossQ, experiments/results/soft_actor_loss.md)", ["reverse-kl", "forward-kl"])
     explore: float = _f(0.0, "share of the rollout's actions drawn as a uniformly random legal choice (reserve or "
                              "a target, then one of its legal paths) instead of from the policy; the critics' "
-                             "targets stay the policy's")
+                             "targets stay the policy's (300-update runs at 0.1 / 0.3: gap 18.3 -> 20.1 / 23.9 % "
+                             "SAC, 28.7 -> 30.5 / 22.7 % CrossQ, experiments/results/soft_explore.md)")
 
     def __post_init__(self):
         super().__post_init__()
