@@ -147,7 +147,8 @@ def critic_view(name: str, run: str, p, data, exact) -> dict:
     found = np.asarray(exact.found)
     first = expert_actions(np.asarray(exact.target), np.asarray(exact.path), data.scen.path_valid.shape[-1])[:, 0]
     best = q.argmax(1)
-    return {"run": name, "folder": run, "checkpoint": int(step), "alpha": float(np.exp(np.asarray(runner.log_alpha)[0])),
+    alpha = float(np.exp(np.asarray(runner.log_alpha)[0]))
+    return {"run": name, "folder": run, "checkpoint": int(step), "alpha": alpha,
             "critic_best_is_exact": float((best == first)[found].mean()),
             "critic_best_is_reserve": float((best == 0).mean()),
             "q_reserve_minus_best_option": float((q[:, 0] - q[:, 1:].max(1)).mean()),
