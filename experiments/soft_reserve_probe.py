@@ -26,6 +26,7 @@ Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``, default ``so
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -41,10 +42,11 @@ VALIDATION = os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz")
 SAMPLED = 8  # draws of the sampled continuation per scenario
 
 
-def forced_rollout(policy, p, data, forced: np.ndarray, k: int, key=None):
-    """Greedy plans ``target, path [S, N]`` (no guard) of every scenario, the first ``k`` steps taking
-    ``forced [S, N]`` (environment actions) instead of the policy's choice; with a ``key``, the policy's
-    actions are drawn from it (its own distribution, ``T = 1``) instead of its most likely ones."""
+def forced_rollouts(policy, p, data):
+    """``run(forced [S, N], k, key=None) -> target, path [S, N]``: plans (no guard) of every scenario, the first
+    ``k`` steps taking ``forced`` (environment actions) instead of the policy's choice, the rest its most likely
+    actions, or (with a ``key``) actions drawn from it (its own distribution, ``T = 1``). One compiled program
+    per policy and mode: ``k`` is an argument, not a constant."""
     import jax
     import jax.numpy as jnp
 
@@ -52,9 +54,10 @@ def forced_rollout(policy, p, data, forced: np.ndarray, k: int, key=None):
 
     env = policy.config.policy_env(p, data)
     net = policy.network
+    index = jnp.arange(data.num_scenarios)
 
-    @jax.jit
-    def run(index, forced, keys):
+    @functools.partial(jax.jit, static_argnums=3)
+    def run(forced, k, keys, sample: bool):
         b = index.shape[0]
         states = jax.vmap(env.reset_state)(index)
 
@@ -64,7 +67,7 @@ def forced_rollout(policy, p, data, forced: np.ndarray, k: int, key=None):
             obs = jax.vmap(env.observe)(states)
             h, logits, _ = net.apply(policy.params, h, obs, jnp.full((b,), t == 0))
             logits = jnp.where(obs.action_mask, logits, NEG_INF)
-            own = jnp.argmax(logits, -1) if key is None else jax.random.categorical(kt, logits)
+            own = jax.random.categorical(kt, logits) if sample else jnp.argmax(logits, -1)
             action = jnp.where(t < k, forced[:, t], own)
             states, _, _, _ = jax.vmap(env.step_state)(states, action)
             return (states, h), None
@@ -72,8 +75,11 @@ def forced_rollout(policy, p, data, forced: np.ndarray, k: int, key=None):
         (states, _), _ = jax.lax.scan(body, (states, net.initial_carry(b)), (jnp.arange(env.N), keys))
         return states.target, states.path
 
-    index = jnp.arange(data.num_scenarios)
-    return run(index, jnp.asarray(forced), jax.random.split(jax.random.PRNGKey(0) if key is None else key, env.N))
+    def call(forced, k: int, key=None):
+        keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, env.N)
+        return run(jnp.asarray(forced), jnp.asarray(k, jnp.int32), keys, key is not None)
+
+    return call
 
 
 def probe(name: str, path: str, p, data, exact) -> list[dict]:
@@ -86,16 +92,17 @@ def probe(name: str, path: str, p, data, exact) -> list[dict]:
     from wta_jax.model import cost_set
 
     policy = load_policy(path)
+    forced_rollout = forced_rollouts(policy, p, data)
     found = np.asarray(exact.found)
     forced = expert_actions(np.where(found[:, None], np.asarray(exact.target), -1), np.asarray(exact.path),
                             data.scen.path_valid.shape[-1])
     gain = np.isin(np.asarray(data.scen.unit_type), (ZH, HQ))
     rows = []
     for k in (0, 1, 2):
-        t, q = forced_rollout(policy, p, data, forced, k)
+        t, q = forced_rollout(forced, k)
         sampled = []
         for d in range(SAMPLED):  # the same forcing, the rest drawn from the policy: what its critics value
-            ts, qs = forced_rollout(policy, p, data, forced, k, jax.random.PRNGKey(100 + d))
+            ts, qs = forced_rollout(forced, k, jax.random.PRNGKey(100 + d))
             sampled.append(np.asarray(cost_set(data.scen, data.der, p, ts, qs).J)[found].mean())
         g = gap_to_exact(data, p, t, q, exact)
         J = np.asarray(cost_set(data.scen, data.der, p, t, q).J)
