@@ -25,7 +25,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from experiments.evaluate_policy import held_out_set, load  # noqa: E402
+from experiments.evaluate_policy import held_out_set, load, write_report  # noqa: E402
 
 RESULTS = os.path.join(HERE, "results")
 VALIDATION = {"s1": os.path.join(RESULTS, "sets", "valid_s1_256_555.npz"),
@@ -106,7 +106,7 @@ def markdown(doc: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from wta_jax.io import atomic_write_text, file_sha256
+    from wta_jax.io import file_sha256
     from wta_jax.plan import SAMPLE_TEMPERATURE
     from wta_jax.plan import load_policy
 
@@ -144,9 +144,7 @@ def main(argv=None) -> int:
                 doc["held_out"].append({**h, "family": fam, "map": where})
                 print(f"held out {fam} {where}: {h['decoding']}: feasible {h['feasible']:.1%}, gap "
                       f"{100 * h['mean_gap']:.2f} %, {h['ms_per_scenario']:.1f} ms", flush=True)
-    atomic_write_text(stem + ".json", json.dumps(doc, indent=1))
-    atomic_write_text(stem + ".md", markdown(doc))
-    print(markdown(doc))
+    write_report(stem, doc, markdown(doc))
     return 0
 
 

@@ -49,6 +49,16 @@ def held_out_set(family: str, where: str, count: int, seed: int = 999, folder: s
     return make_set(None if where == "helsinki" else SECOND_MAP, family, count, seed, out)
 
 
+def write_report(stem: str, doc: dict, markdown: str) -> None:
+    """``<stem>.json`` (``doc``) and ``<stem>.md`` (``markdown``), each written whole or not at all; prints the
+    Markdown."""
+    from wta_jax.io import atomic_write_text
+
+    atomic_write_text(stem + ".json", json.dumps(doc, indent=1))
+    atomic_write_text(stem + ".md", markdown)
+    print(markdown)
+
+
 def load_data(set_path):
     """``(params, EnvData)`` of a set file."""
     from wta_jax.env import make_env_data

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import sys
 
@@ -36,7 +35,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from experiments.evaluate_policy import load  # noqa: E402
+from experiments.evaluate_policy import load, write_report  # noqa: E402
 
 VALIDATION = os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz")
 SAMPLED = 8  # draws of the sampled continuation per scenario
@@ -193,7 +192,6 @@ def markdown(doc: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from wta_jax.io import atomic_write_text
     from wta_jax.params import HQ, ZH
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -222,9 +220,7 @@ def main(argv=None) -> int:
         doc["critics"].append(critic_view(name, run, p, data, exact))
         print(doc["critics"][-1], flush=True)
     stem = os.path.join(HERE, "results", args.name)
-    atomic_write_text(stem + ".json", json.dumps(doc, indent=1))
-    atomic_write_text(stem + ".md", markdown(doc))
-    print(markdown(doc))
+    write_report(stem, doc, markdown(doc))
     return 0
 
 
