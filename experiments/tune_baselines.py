@@ -1,12 +1,13 @@
 """The same small search for every RL baseline: learning rate x one key hyperparameter, each run scored by its
 greedy plans on a validation set (Helsinki s1, seed 555: neither the training set nor a held-out set).
 
-    python experiments/tune_baselines.py                    # 150 updates a run (268,800 env steps)
-    python experiments/tune_baselines.py --updates 400
+    python experiments/tune_baselines.py                                     # 150 updates a run (268,800 env steps)
+    python experiments/tune_baselines.py --updates 1000 --name tuning_1000   # 1.79 M env steps a run
 
 Grid: ``lr`` in {3e-4, 1e-3} x Rainbow's ``noisy_sigma`` in {0.1, 0.5} / SAC's and CrossQ's
 ``init_alpha`` in {0.001, 0.01}. Runs go to ``checkpoints/tuning/<algo>_<lr>_<value>_<updates>`` (a rerun
-skips finished ones); the table goes to ``experiments/results/tuning.json`` and ``tuning.md``.
+skips finished ones and resumes an interrupted one from its checkpoint); the table goes to
+``experiments/results/<name>.json`` and ``.md`` (default ``tuning``).
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from evaluate_policy import load, make_set  # noqa: E402
+from evaluate_policy import load, make_set, write_report  # noqa: E402
 
 # SAC's and CrossQ's key hyperparameter is the initial temperature: in runs this short the automatic
 # temperature hardly moves (1.79M-step CrossQ: 0.010 -> 0.0072), so it sets how sharp the policy gets.
@@ -34,6 +35,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algos", nargs="+", default=list(GRID))
     ap.add_argument("--updates", type=int, default=150)
+    ap.add_argument("--name", default="tuning", help="results file stem in experiments/results/")
     args = ap.parse_args(argv)
     train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
     valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
@@ -45,8 +47,9 @@ def main(argv=None):
             for v in values:
                 out = os.path.join(ROOT, "checkpoints", "tuning", f"{algo}_{lr:g}_{v:g}_{args.updates}")
                 if not os.path.exists(os.path.join(out, "params.msgpack")):
+                    resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
                     subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
-                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), "--out", out],
+                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), "--out", out, *resume],
                                    check=True)
                 runs.append((algo, lr, name, v, out))
     from wta_jax.evaluate import gap_to_exact
@@ -67,12 +70,10 @@ def main(argv=None):
     for algo in args.algos:
         mine = [r for r in rows if r["algo"] == algo]
         best[algo] = min(mine, key=lambda r: (-r["feasible"], r["mean_gap"]))
-    with open(os.path.join(HERE, "results", "tuning.json"), "w") as fh:
-        json.dump({"updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows, "best": best},
-                  fh, indent=2)
+    command = "python experiments/tune_baselines.py" + (f" --updates {args.updates}" if args.updates != 150 else "") \
+        + (f" --name {args.name}" if args.name != "tuning" else "")
     lines = [f"Validation (256 Helsinki s1 scenarios, seed 555), greedy plans with the guard, after {args.updates} "
-             f"updates per run (`python experiments/tune_baselines.py --updates {args.updates}`); the best of "
-             "each algorithm (most feasible, then least gap) in bold.", "",
+             f"updates per run (`{command}`); the best of each algorithm (most feasible, then least gap) in bold.", "",
              "| algo | lr | key hyperparameter | feasible | mean gap | wall time |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -80,9 +81,9 @@ def main(argv=None):
         mark = "**" if r is best[r["algo"]] else ""
         lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r['feasible']:.1%} | "
                      f"{mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
-    with open(os.path.join(HERE, "results", "tuning.md"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(os.path.join(HERE, "results", args.name),
+                 {"updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows, "best": best},
+                 "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
