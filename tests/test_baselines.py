@@ -390,6 +390,14 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     norm = np.array([float(r[rows[0].index("normalised_reward")]) for r in rows[1:]])
     assert np.all(np.isfinite(norm)) and norm.max() <= 1e-5
     assert norm[-5:].mean() > norm[:5].mean()
+    # Plasticity diagnostics every update: shares in [0, 1], ranks at least 1, the network changing once
+    # learning has started, and their figure.
+    diag = {c: np.array([float(r[rows[0].index(c)]) for r in rows[1:]]) for c in agents.get(algo).DIAGNOSTICS}
+    assert "dormant_unit" in diag and all(np.isfinite(x).all() for x in diag.values()), diag
+    assert all(((0 <= x) & (x <= 1)).all() for c, x in diag.items() if c.startswith("dormant_"))
+    assert (diag["srank_context"] >= 1).all() and (diag["grad_norm"][-5:] > 0).all()
+    assert all((x[-5:] > 0).all() for c, x in diag.items() if c.startswith("change_"))
+    assert os.path.getsize(os.path.join(a, "diagnostics.png")) > 0
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train_run(cfg, p, data, b, chunk=20, resume=True, stream=open(os.devnull, "w"))
     train_run(cfg, p, data, b, chunk=20, max_chunks=1, stream=open(os.devnull, "w"))

@@ -14,10 +14,11 @@ from wta_jax.training.config import ALGOS, CONFIGS, TrainConfig, config_class
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
-    what: str = _f("prep", "what to measure (train includes plan; diagnostics: gsppo and ppo updates with the "
-                           "plasticity diagnostics on and off)", ["prep", "model", "train", "plan", "diagnostics"])
+    what: str = _f("prep", "what to measure (train includes plan; diagnostics: updates with the plasticity "
+                           "diagnostics on and off)", ["prep", "model", "train", "plan", "diagnostics"])
     algo: str = _f("gsppo", "with --what train: gsppo (its full figures, then planning), another algorithm, or "
-                            "all (the seven algorithms at 256 and 1,024 environments)",
+                            "all (the seven algorithms at 256 and 1,024 environments); with --what diagnostics: "
+                            "that algorithm, or all seven",
                    ["all", *ALGOS])
     map: str | None = _f(None, "map for prep (default: the bundled map)")
     count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
@@ -36,7 +37,7 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
     elif cfg.what == "plan":
         res = bench.bench_plan(cfg.seed)
     elif cfg.what == "diagnostics":
-        res = bench.bench_diagnostics(cfg.seed)
+        res = bench.bench_diagnostics(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
     elif cfg.algo == "gsppo":
         res = bench.bench_train(cfg.seed)
     else:

@@ -48,14 +48,15 @@ from flax import struct
 
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (example_transition, gate, gather, make_buffer, masked_log_softmax, observe,
-                                   strong)
-from wta_jax.agents.sac import (init_soft, make_act, next_soft_value, policy_and_temperature, soft_metrics,
-                                soft_target, twin_q)
-from wta_jax.agents.sac import METRICS as SAC_METRICS
+                                   probe_observations, strong)
+from wta_jax.agents.sac import (init_soft, make_act, next_soft_value, policy_and_temperature, soft_diagnostics,
+                                soft_metrics, soft_target, twin_q)
+from wta_jax.agents.sac import DIAGNOSTICS as SAC_DIAGNOSTICS, METRICS as SAC_METRICS
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
 METRICS = SAC_METRICS  # its metrics.csv columns are SAC's (written by sac.soft_metrics)
+DIAGNOSTICS = SAC_DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 
 
@@ -159,19 +160,30 @@ def make_parts(cfg, params_model: Params):
                 if cfg.norm_weights:
                     w_now = jax.nn.softmax(actor.apply(r.params, obs, method=actor.logits))
                 q_now = twin_q(q_train(critics["params"], critics["batch_stats"], obs, w_now)[0], cfg.actor_q)
-            stepped, (a_loss, entropy, h_bar) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs,
-                                                                       q_now, alpha)
+            stepped, (a_loss, entropy, h_bar, a_norm) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r,
+                                                                               obs, q_now, alpha)
             delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1, stepped,
                            (r.params, r.actor_opt, r.log_alpha, r.alpha_opt))
             params, actor_opt, log_alpha, alpha_opt = delayed
             new = r.replace(params=params, critic=critics, critic_opt=critic_opt, actor_opt=actor_opt,
                             log_alpha=log_alpha, alpha_opt=alpha_opt)
-            return gate(learn, new, r), (c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean)
+            return gate(learn, new, r), ((c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean), a_norm)
 
         steps = runner.update * cfg.grad_steps + jnp.arange(cfg.grad_steps)  # the delay counts across updates
-        r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), (jax.random.split(k_learn, cfg.grad_steps),
-                                                                      steps))
+        r, (aux, a_norm) = jax.lax.scan(grad_step, runner.replace(buffer=buf),
+                                        (jax.random.split(k_learn, cfg.grad_steps), steps))
         r = r.replace(key=key, update=runner.update + 1)
-        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer)
+        # Diagnostics of one twin in inference mode (the running statistics), on a probe minibatch; the actor's
+        # gradient norm over the steps that took a policy step.
+        diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
+        if cfg.diagnostics:
+            obs_p = probe_observations(env, buffer, r.buffer, jax.random.fold_in(k_learn, cfg.grad_steps))
+            twin0 = jax.tree_util.tree_map(lambda x: x[0], r.critic)
+            _, inter = critic.apply(twin0, obs_p, mutable=["intermediates"])
+            took = (steps % cfg.policy_delay == cfg.policy_delay - 1).astype(jnp.float32)
+            diagnostics = soft_diagnostics(actor, runner.params, r.params, runner.critic["params"],
+                                           r.critic["params"], inter["intermediates"], obs_p,
+                                           jnp.sum(a_norm * took) / jnp.maximum(took.sum(), 1.0))
+        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer, diagnostics)
 
     return init, update

@@ -7,7 +7,9 @@
 * :func:`srank` -- effective rank (Kumar et al. 2021): the fewest singular values of the feature matrix
   ``[B, F]`` holding ``1 - delta`` of their sum (``delta = 0.01``); meaningful when ``B >= F``;
 * :func:`parameter_diagnostics` -- the norm of each parameter group, of its change over an update, and the
-  gradient norm.
+  gradient norm;
+* :func:`feed_forward_diagnostics`, :func:`critic_dormant` -- the same for the replay baselines' feed-forward
+  networks (:func:`replay_columns`).
 
 Every function takes activations ``h [..., F]`` (any leading batch axes, flattened) and optional weights
 ``w [...]`` of the entries that count (padding and illegal options weigh 0), and returns a scalar, so they
@@ -123,11 +125,50 @@ def layer_diagnostics(intermediates: dict, obs, recurrent: bool) -> dict:
     return out
 
 
+def norms(before: dict, after: dict, grad_norm: chex.Array) -> dict:
+    """``norm_<name>`` of each named parameter tree after the update, ``change_<name>`` of its change over the
+    update, and ``grad_norm`` (``before``, ``after``: ``{name: tree}`` with the same names)."""
+    out = {f"norm_{g}": optax.tree.norm(t) for g, t in after.items()}
+    out.update({f"change_{g}": optax.tree.norm(jax.tree_util.tree_map(lambda a, b: a - b, after[g], before[g]))
+                for g in after})
+    out["grad_norm"] = grad_norm
+    return out
+
+
 def parameter_diagnostics(before, after, grad_norm: chex.Array) -> dict:
     """Norms of each parameter group after the update, of its change over the update, and the mean gradient
     norm of its gradient steps (``before``, ``after``: the network's parameters, groups under ``params``)."""
-    delta = jax.tree_util.tree_map(lambda a, b: a - b, after, before)
-    out = {f"norm_{g}": optax.tree.norm(t) for g, t in param_groups(after).items()}
-    out.update({f"change_{g}": optax.tree.norm(t) for g, t in param_groups(delta).items()})
-    out["grad_norm"] = grad_norm
+    return norms(param_groups(before), param_groups(after), grad_norm)
+
+
+# The replay baselines' networks are feed-forward: the encoder's layers and, in the actor of SAC and CrossQ,
+# the policy's (Rainbow's Q network has no policy module, the critics neither). Their critics are summarised
+# by one share: the mean of the dormant shares of their encoder's layers and context.
+ACTOR_LAYERS = tuple(layer for layer in LAYERS if layer[0] != "value")
+Q_LAYERS = tuple(layer for layer in LAYERS if layer[1][0] == "encoder")
+CRITIC_LAYERS = tuple(layer for layer in Q_LAYERS if layer[0] != "context") + (("context", ("context_act",), None),)
+
+
+def replay_columns(groups: tuple[str, ...], layers=ACTOR_LAYERS, critic: bool = True) -> tuple[str, ...]:
+    """The diagnostics columns of a replay baseline: :func:`feed_forward_diagnostics`' of its acting network's
+    ``layers``, ``dormant_critic`` (``critic``), and :func:`norms`' of its parameter ``groups``."""
+    return (tuple(f"dormant_{name}" for name, _, _ in layers) + (("dormant_critic",) if critic else ())
+            + ("srank_context", "srank_summary") + tuple(f"norm_{g}" for g in groups)
+            + tuple(f"change_{g}" for g in groups) + ("grad_norm",))
+
+
+def feed_forward_diagnostics(intermediates: dict, obs, layers=ACTOR_LAYERS) -> dict:
+    """Dormant shares of ``layers`` and the effective ranks of the context and the step summary, from the
+    ``intermediates`` of one forward pass of a feed-forward network on ``obs``."""
+    out = {f"dormant_{name}": jnp.mean(dormant_units(sown(intermediates, path), None if mask is None else mask(obs)))
+           for name, path, mask in layers}
+    out["srank_context"] = srank(sown(intermediates, ("encoder", "context_act"))).astype(jnp.float32)
+    out["srank_summary"] = srank(sown(intermediates, ("encoder", "summary_act"))).astype(jnp.float32)
     return out
+
+
+def critic_dormant(intermediates: dict, obs) -> chex.Array:
+    """The mean of the dormant shares of a critic's :data:`CRITIC_LAYERS` (:class:`~wta_jax.agents.networks.OptionQ`)
+    from the ``intermediates`` of one forward pass on ``obs``."""
+    return jnp.mean(jnp.stack([jnp.mean(dormant_units(sown(intermediates, path), None if mask is None else mask(obs)))
+                               for _, path, mask in CRITIC_LAYERS]))

@@ -308,6 +308,7 @@ class OptionQ(nn.Module):
 
         emb = Encoder(H, recurrent=False, name="encoder").embed(obs)
         ctx = act(dense("context")(emb.x), "context_norm", rows)
+        self.sow("intermediates", "context_act", ctx)  # plasticity diagnostics (a no-op unless collected)
         k, l = emb.options.shape[-3], emb.options.shape[-2]
         x = emb.options + dense("target_in")(emb.targets)[..., None, :] + dense("context_in", False)(ctx)[
             ..., None, None, :]

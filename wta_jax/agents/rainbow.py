@@ -45,13 +45,17 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from wta_jax.agents.diagnostics import Q_LAYERS, feed_forward_diagnostics, norms, replay_columns
 from wta_jax.agents.networks import NEG_INF, Embedding, Encoder, feed_forward_context
 from wta_jax.agents.replay import (Transition, buffer_size, episode_metrics, example_transition, first_observation,
-                                   gate, gather, make_buffer, masked_argmax, observe, strong)
+                                   gate, gather, make_buffer, masked_argmax, observe, probe_observations, strong)
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
 
-METRICS = ("loss", "q_mean", "priority_mean", "per_beta", "buffer_items")
+# Plasticity diagnostics of the Q network (its encoder's layers; the head's groups: encoder and the rest) every
+# update (wta_jax.agents.diagnostics).
+DIAGNOSTICS = replay_columns(("encoder", "head"), Q_LAYERS, critic=False)
+METRICS = ("loss", "q_mean", "priority_mean", "per_beta", "buffer_items") + DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "loss", "q_mean")
 
 
@@ -250,11 +254,11 @@ def make_parts(cfg, params_model: Params):
             new_params = optax.apply_updates(params, upd)
             new_buf = buffer.set_priorities(buf, sample.indices, jnp.where(prob > 0, ce + 1e-6, 0.0))
             params, opt_state, buf = gate(learn, (new_params, new_opt, new_buf), (params, opt_state, buf))
-            return (params, opt_state, buf), (loss, q.mean(), ce.mean())
+            return (params, opt_state, buf), (loss, q.mean(), ce.mean(), optax.tree.norm(grads))
 
-        (params, opt_state, buf), (loss, q, pr) = jax.lax.scan(
+        (params, opt_state, buf), (loss, q, pr, g_norm) = jax.lax.scan(
             grad_step, (runner.params, runner.opt_state, buf), jax.random.split(k_learn, cfg.grad_steps))
-        done = runner.update + 1
+        done, runner_params = runner.update + 1, runner.params
         target_params = jax.tree_util.tree_map(lambda a, b: jnp.where(done % cfg.target_every == 0, a, b),
                                                params, runner.target_params)
         runner = runner.replace(params=params, target_params=target_params, opt_state=opt_state, buffer=buf,
@@ -262,6 +266,17 @@ def make_parts(cfg, params_model: Params):
         metrics = episode_metrics(runner.update, cfg.num_envs * env.N, stats)
         metrics.update({"loss": loss.mean(), "q_mean": q.mean(), "priority_mean": pr.mean(),
                         "per_beta": beta, "buffer_items": buffer_size(buf).astype(jnp.float32)})
+        metrics.update({c: jnp.full((), jnp.nan) for c in DIAGNOSTICS})
+        if cfg.diagnostics:
+            obs_p = probe_observations(env, buffer, buf, jax.random.fold_in(k_learn, cfg.grad_steps))
+            _, inter = net.apply(params, obs_p, method=net.q, mutable=["intermediates"])  # noise off
+
+            def groups(p):
+                return {"encoder": p["params"]["encoder"],
+                        "head": {k: v for k, v in p["params"].items() if k != "encoder"}}
+
+            metrics.update(feed_forward_diagnostics(inter["intermediates"], obs_p, Q_LAYERS))
+            metrics.update(norms(groups(runner_params), groups(params), g_norm.mean()))
         return runner, metrics
 
     return init, update

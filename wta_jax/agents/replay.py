@@ -183,6 +183,11 @@ def episode_metrics(update: chex.Array, steps_per_update: int, stats: EpisodeSta
             "normalised_reward": mean_where(stats.normalised_reward, jnp.ones_like(stats.feasible))}
 
 
+def probe_observations(env, buffer, buffer_state, key: chex.PRNGKey):
+    """Observations of one minibatch of states drawn from the buffer: what the plasticity diagnostics read."""
+    return observe(env, buffer.sample(buffer_state, key).experience.state)
+
+
 def strong(tree):
     """Every leaf with a strong dtype. flashbax's buffer state holds weakly typed scalars, and the state an
     update returns holds strong ones; without this, the second call of a compiled update would compile anew."""

@@ -41,13 +41,18 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from wta_jax.agents.diagnostics import critic_dormant, feed_forward_diagnostics, norms, replay_columns
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transition, first_observation, gate, gather,
-                                   make_buffer, masked_entropy, masked_log_softmax, observe, strong)
+                                   make_buffer, masked_entropy, masked_log_softmax, observe, probe_observations,
+                                   strong)
 from wta_jax.env import EnvData
 from wta_jax.params import Params
 
-METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "target_entropy", "q_mean", "buffer_items")
+# Plasticity diagnostics of the actor (its layers as GSPPO's, no value head), the critics' dormant share, and
+# the norms of the actor's groups and of the twin critics (wta_jax.agents.diagnostics), every update.
+DIAGNOSTICS = replay_columns(("encoder", "policy", "critic"))
+METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "target_entropy", "q_mean", "buffer_items") + DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 
 
@@ -149,7 +154,8 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
     """One step of the policy and of the temperature against fixed critic values ``q_now [B, A]``.
 
     Returns ``(params, actor_opt, log_alpha, alpha_opt)`` after the step and ``(actor loss, entropy [B],
-    target entropy [B])``. ``r`` holds ``params``, ``actor_opt``, ``log_alpha``, ``alpha_opt``."""
+    target entropy [B], the actor's gradient norm)``. ``r`` holds ``params``, ``actor_opt``, ``log_alpha``,
+    ``alpha_opt``."""
     mask, num_paths = obs.action_mask, obs.options.shape[-2]
 
     def policy_loss(params):
@@ -166,16 +172,38 @@ def policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r, obs, q_now: chex.A
     al_upd, alpha_opt = tx_alpha.update(jax.grad(temperature_loss)(r.log_alpha, entropy, h_bar), r.alpha_opt,
                                         r.log_alpha)
     new = (optax.apply_updates(r.params, a_upd), actor_opt, optax.apply_updates(r.log_alpha, al_upd), alpha_opt)
-    return new, (a_loss, entropy, h_bar)
+    return new, (a_loss, entropy, h_bar, optax.tree.norm(a_grads))
 
 
-def soft_metrics(update, steps_per_update: int, stats, aux, buffer_state) -> dict:
-    """An update's metrics row: the episodes' columns, then :data:`METRICS` from the gradient steps' ``aux``
-    (critic loss, actor loss, alpha, entropy, target entropy, mean Q; each ``[grad_steps]``)."""
+LOSS_METRICS = METRICS[:METRICS.index("buffer_items")]
+
+
+def soft_metrics(update, steps_per_update: int, stats, aux, buffer_state, diagnostics: dict) -> dict:
+    """An update's metrics row: the episodes' columns, then :data:`METRICS`: from the gradient steps' ``aux``
+    (critic loss, actor loss, alpha, entropy, target entropy, mean Q; each ``[grad_steps]``), the buffer's
+    size and the ``diagnostics`` (:func:`soft_diagnostics`)."""
     metrics = episode_metrics(update, steps_per_update, stats)
-    metrics.update(dict(zip(METRICS[:-1], (x.mean() for x in aux))))
+    chex.assert_equal(len(aux), len(LOSS_METRICS))
+    metrics.update(dict(zip(LOSS_METRICS, (x.mean() for x in aux))))
     metrics["buffer_items"] = buffer_size(buffer_state).astype(jnp.float32)
+    metrics.update(diagnostics)
     return metrics
+
+
+def soft_diagnostics(actor, before, after, critic_before, critic_after, critic_intermediates: dict, obs,
+                     grad_norm: chex.Array) -> dict:
+    """:data:`DIAGNOSTICS` of one update: the actor's layers on ``obs`` (after the update), the critic's dormant
+    share from ``critic_intermediates`` (one forward pass of one twin on ``obs``), and the norms of the actor's
+    groups and of the critics' parameters ``critic_before``, ``critic_after`` (``grad_norm``: the actor's)."""
+    _, inter = actor.apply(after, obs, method=actor.logits, mutable=["intermediates"])
+    out = feed_forward_diagnostics(inter["intermediates"], obs)
+    out["dormant_critic"] = critic_dormant(critic_intermediates, obs)
+
+    def groups(params, critic):
+        return {"encoder": params["params"]["encoder"], "policy": params["params"]["policy"], "critic": critic}
+
+    out.update(norms(groups(before, critic_before), groups(after, critic_after), grad_norm))
+    return out
 
 
 def target_entropy(mask: chex.Array, share: float, num_paths: int = 1, kind: str = "flat") -> chex.Array:
@@ -308,15 +336,23 @@ def make_parts(cfg, params_model: Params):
             c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic)
             critics = optax.apply_updates(r.critic, c_upd)
             q_now = twin_q(q_values(critics, obs), cfg.actor_q)
-            (params, actor_opt, log_alpha, alpha_opt), (a_loss, entropy, h_bar) = policy_and_temperature(
+            (params, actor_opt, log_alpha, alpha_opt), (a_loss, entropy, h_bar, a_norm) = policy_and_temperature(
                 cfg, actor, tx_actor, tx_alpha, r, obs, q_now, alpha)
             tgt = optax.incremental_update(critics, r.critic_target, cfg.tau)
             new = r.replace(params=params, critic=critics, critic_target=tgt, log_alpha=log_alpha,
                             actor_opt=actor_opt, critic_opt=critic_opt, alpha_opt=alpha_opt)
-            return gate(learn, new, r), (c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean)
+            return gate(learn, new, r), ((c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean), a_norm)
 
-        r, aux = jax.lax.scan(grad_step, runner.replace(buffer=buf), jax.random.split(k_learn, cfg.grad_steps))
+        r, (aux, a_norm) = jax.lax.scan(grad_step, runner.replace(buffer=buf),
+                                        jax.random.split(k_learn, cfg.grad_steps))
         r = r.replace(key=key, update=runner.update + 1)
-        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer)
+        diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
+        if cfg.diagnostics:
+            obs_p = probe_observations(env, buffer, r.buffer, jax.random.fold_in(k_learn, cfg.grad_steps))
+            _, inter = critic.apply(jax.tree_util.tree_map(lambda x: x[0], r.critic), obs_p,
+                                    mutable=["intermediates"])
+            diagnostics = soft_diagnostics(actor, runner.params, r.params, runner.critic, r.critic,
+                                           inter["intermediates"], obs_p, a_norm.mean())
+        return r, soft_metrics(r.update, cfg.num_envs * env.N, stats, aux, r.buffer, diagnostics)
 
     return init, update

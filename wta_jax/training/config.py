@@ -40,6 +40,8 @@ class CommonConfig:
                                  "(targets short of coverage), see wta_jax.env; every reported J is MODEL.md's. "
                                  "100-update runs: kappa 0 / 0.5 / 1 gave greedy 97.3 / 99.2 / 99.2 % feasible "
                                  "at 3.97 / 4.08 / 4.71 % mean gap")
+    diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
+                                 "off: their columns hold NaN)")
 
     ALGOS = ALGOS
 
@@ -100,8 +102,6 @@ class TrainConfig(CommonConfig):
                                     "the training sets' exact plans' actions (solved once and cached beside each "
                                     "set; wta_jax.agents.imitation), on one minibatch of plans per update; 0: "
                                     "pure RL")
-    diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
-                                 "off: their columns hold NaN)")
 
     ALGOS = ON_POLICY
 
