@@ -40,9 +40,35 @@ def run_folder(name: str, env_steps: int, seed: int) -> str:
     return os.path.join(ROOT, "checkpoints", "baselines", f"{name}_{env_steps}_seed{seed}")
 
 
+def stale_options(out: str, algo: str, extra: list[str]) -> dict:
+    """The options a run in ``out`` was trained with that differ from ``wta train``'s defaults today, the budget
+    and a variant's own options (``extra``) aside: ``{name: (recorded, today)}`` (a run of older defaults
+    must not be reused, nor resumed, as a run of today's)."""
+    import dataclasses
+
+    from wta_jax.training.config import config_class
+
+    with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
+        recorded = json.load(fh)["train_config"]
+    today = dataclasses.asdict(config_class(algo)(algo=algo))
+    own = {f[2:].replace("-", "_") for f in extra if f.startswith("--")}
+    own |= {f[3:] for f in own if f.startswith("no_")}
+    return {k: (recorded.get(k, v), v) for k, v in today.items()
+            if k not in own | {"updates", "env_steps", "diagnostics"} and recorded.get(k, v) != v}
+
+
+def check_defaults(out: str, algo: str, extra: list[str]) -> None:
+    stale = stale_options(out, algo, extra)
+    if stale:
+        said = ", ".join(f"{k} {a} (today {b})" for k, (a, b) in stale.items())
+        raise SystemExit(f"{out} was trained with {said}: move it away before training today's defaults there")
+
+
 def train(name: str, env_steps: int, seed: int) -> str:
     algo, extra = VARIANTS.get(name, (name, []))
     out = run_folder(name, env_steps, seed)
+    if os.path.exists(os.path.join(out, "config.json")):
+        check_defaults(out, algo, extra)
     if os.path.exists(os.path.join(out, "params.msgpack")):
         print(f"{algo}: run exists in {out}", flush=True)
         return out
@@ -71,6 +97,10 @@ def main(argv=None):
     if args.eval_only:  # score the finished runs only (seeds missing from an algorithm are left out)
         runs = {(a, s): run_folder(a, args.env_steps, s) for a in args.algos for s in range(args.seeds)
                 if os.path.exists(os.path.join(run_folder(a, args.env_steps, s), "params.msgpack"))}
+        for (a, s), out in runs.items():
+            stale = stale_options(out, *VARIANTS.get(a, (a, [])))
+            if stale:
+                print(f"note: {out} was trained with options that are no longer the defaults: {stale}", flush=True)
     else:
         # Seed by seed across the algorithms: a study cut short (this CPU needs sessions for the issue's budget)
         # still has every algorithm at its first seeds.
@@ -80,6 +110,7 @@ def main(argv=None):
     if args.train_only:
         return None
     from wta_jax.evaluate import gap_to_exact
+    from wta_jax.io import atomic_write_text
     from wta_jax.plan import load_policy, plan_set
     from wta_jax.solvers import solve
 
@@ -119,8 +150,7 @@ def main(argv=None):
                 "feasible": float(np.mean(per("feasible"))),
                 "feasible_unguarded": float(np.mean(per("feasible", " unguarded"))),
                 "mean_gap_unguarded": float(np.mean(per("mean_gap", " unguarded"))), "seeds": len(seeds_of[algo])}
-    with open(os.path.join(HERE, "results", f"{args.name}.json"), "w") as fh:
-        json.dump(results, fh, indent=2)
+    atomic_write_text(os.path.join(HERE, "results", f"{args.name}.json"), json.dumps(results, indent=2))
     cmd = (f"`python experiments/baselines.py --env-steps {args.env_steps} --seeds {args.seeds} --algos "
            f"{' '.join(args.algos)}{'' if args.name == 'baselines' else ' --name ' + args.name}`")
     plural = "s" if args.seeds > 1 else ""
@@ -151,8 +181,7 @@ def main(argv=None):
     lines += ["", "| run | updates | env steps per seed | wall time |", "| --- | --- | --- | --- |"]
     for run, r in results["runs"].items():
         lines.append(f"| {run} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min |")
-    with open(os.path.join(HERE, "results", f"{args.name}.md"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
+    atomic_write_text(os.path.join(HERE, "results", f"{args.name}.md"), "\n".join(lines) + "\n")
     print("\n".join(lines))
     return results
 
