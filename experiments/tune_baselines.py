@@ -31,7 +31,7 @@ from evaluate_policy import load, make_set, write_report  # noqa: E402
 # ratio. An update stores 256 x 7 = 1,792 transitions and takes 4 steps of 256 by default, so each transition
 # is replayed 0.57 times on average (PPO's epochs use each 4 times), far below the one gradient step per
 # environment step of the papers' settings. The gradient steps are not free on this CPU: 16 instead of 4
-# made SAC's updates about 3 times slower (a 1,000-update run 12 -> about 35 min beside other jobs).
+# made SAC's updates about 2.3 times slower (a 1,000-update run 736 -> 1,711 s, both beside other jobs).
 GRIDS = {"first": {"rainbow": ("noisy_sigma", (0.1, 0.5)), "sac": ("init_alpha", (0.001, 0.01)),
                    "crossq": ("init_alpha", (0.001, 0.01))},
          "replay": {algo: ("grad_steps", (4, 16)) for algo in ("rainbow", "sac", "crossq")}}
