@@ -91,7 +91,8 @@ def main(argv=None):
         lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r['feasible']:.1%} | "
                      f"{mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
     write_report(os.path.join(HERE, "results", args.name),
-                 {"grid": args.grid, "updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows, "best": best},
+                 {"grid": args.grid, "updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows,
+                  "best": best},
                  "\n".join(lines) + "\n")
 
 

@@ -11,7 +11,8 @@ or ``L``. Parameters live in three groups, the ones NPE treats separately:
 * ``value`` -- the critic.
 
 Shapes: one step of a batch ``B`` of environments: ``unit [B, U]``, ``targets [B, K, T]``,
-``options [B, K, L, O]``, ``later [B, N, K, F]``, ``reserve [B, R]``, ``action_mask [B, 1 + K L]``; the carry ``h [B, H]``.
+``options [B, K, L, O]``, ``later [B, N, K, F]``, ``reserve [B, R]``, ``action_mask [B, 1 + K L]``; the carry
+``h [B, H]``.
 
 Example:
     >>> net = ActorCritic(hidden=64, recurrent=True)
