@@ -7,8 +7,11 @@ greedy plans on a validation set (Helsinki s1, seed 555: neither the training se
 Grids (``--grid``): ``lr`` in {3e-4, 1e-3} x, in the ``first``, Rainbow's ``noisy_sigma`` in {0.1, 0.5} / SAC's
 and CrossQ's ``init_alpha`` in {0.001, 0.01}; in ``replay``, every baseline's ``grad_steps`` per update in
 {4, 16} (the replay ratio). Runs go to ``checkpoints/tuning/<algo>_<lr>_<key><value>_<updates>`` (a rerun
-skips finished ones and resumes an interrupted one from its checkpoint); the table goes to
-``experiments/results/<name>.json`` and ``.md`` (default ``tuning``).
+resumes an interrupted one from its checkpoint). Each run's score is written as soon as it is known to
+``experiments/results/tuning_runs/<name>/<run>.json`` (committed: ``checkpoints/`` does not outlive a session, so
+a grid can be finished over several, and a run with a score file is never trained again); the table of every
+scored run goes to ``experiments/results/<name>.json`` and ``.md`` (default ``tuning``). ``--lrs`` / ``--values``
+train part of a grid, ``--actor-loss forward-kl`` SAC's or CrossQ's runs with the forward-KL policy step.
 """
 from __future__ import annotations
 
@@ -38,61 +41,113 @@ GRIDS = {"first": {"rainbow": ("noisy_sigma", (0.1, 0.5)), "sac": ("init_alpha",
 LRS = (3e-4, 1e-3)
 
 
+def run_key(algo: str, lr: float, name: str, value: float, updates: int, actor_loss: str | None) -> str:
+    """A run's folder name under ``checkpoints/tuning/`` and its score file's name."""
+    return f"{algo}_{lr:g}_{name}{value:g}_{updates}" + ("_fkl" if actor_loss == "forward-kl" else "")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", choices=list(GRIDS), default="first")
     ap.add_argument("--algos", nargs="+", default=["rainbow", "sac", "crossq"])
     ap.add_argument("--updates", type=int, default=150)
     ap.add_argument("--name", default="tuning", help="results file stem in experiments/results/")
+    ap.add_argument("--lrs", type=float, nargs="+", default=list(LRS), help="train only these learning rates")
+    ap.add_argument("--values", type=float, nargs="+", help="train only these values of the key hyperparameter")
+    ap.add_argument("--actor-loss", choices=["reverse-kl", "forward-kl"],
+                    help="SAC's and CrossQ's policy step (default: the algorithm's); forward-kl runs end in _fkl")
+    ap.add_argument("--table-only", action="store_true", help="write the table from the scores on disk, train nothing")
     args = ap.parse_args(argv)
+    if args.actor_loss and "rainbow" in args.algos:
+        ap.error("--actor-loss is SAC's and CrossQ's option; drop rainbow from --algos")
+    scores_dir = os.path.join(HERE, "results", "tuning_runs", args.name)
+    if not args.table_only:
+        train_runs(args, scores_dir)
+    write_table(args, scores_dir)
+
+
+def train_runs(args, scores_dir: str) -> None:
+    """Train and score every selected run of the grid that has no score file yet.
+
+    Each score is written to ``experiments/results/tuning_runs/<name>/<run>.json`` as soon as it is known, so
+    a study spread over several sessions (whose ``checkpoints/`` do not survive) keeps every finished run."""
     train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
     valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
     wta = os.path.join(os.path.dirname(sys.executable), "wta")
-    runs = []
+    from wta_jax.evaluate import gap_to_exact
+    from wta_jax.io import atomic_write_text
+    from wta_jax.plan import load_policy, plan_set
+
+    p, data, exact = load(valid)
+    loss = ["--actor-loss", args.actor_loss] if args.actor_loss else []
+    for algo in args.algos:
+        name, values = GRIDS[args.grid][algo]
+        for lr in args.lrs:
+            for v in values:
+                if args.values and v not in args.values:
+                    continue
+                key = run_key(algo, lr, name, v, args.updates, args.actor_loss)
+                score = os.path.join(scores_dir, key + ".json")
+                if os.path.exists(score):
+                    continue
+                out = os.path.join(ROOT, "checkpoints", "tuning", key)
+                if not os.path.exists(os.path.join(out, "params.msgpack")):
+                    resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
+                    subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
+                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), *loss, "--out", out,
+                                    *resume], check=True)
+                t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
+                g = gap_to_exact(data, p, t, q, exact)
+                with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
+                    seconds = json.load(fh)["summary"]["seconds"]
+                row = {"algo": algo, "lr": lr, name: v, "actor_loss": args.actor_loss or "default",
+                       "feasible": g["feasible"], "mean_gap": g["mean_gap"], "seconds": seconds,
+                       "validation_set": os.path.basename(valid), "run": key}
+                os.makedirs(scores_dir, exist_ok=True)
+                atomic_write_text(score, json.dumps(row, indent=1))
+                print(f"{key}: feasible {g['feasible']:6.1%}, mean gap {100 * g['mean_gap']:6.2f} %", flush=True)
+
+
+def write_table(args, scores_dir: str) -> None:
+    """The table of every scored run of this grid and updates (all sessions'), the missing ones named."""
+    rows, missing = [], []
     for algo in args.algos:
         name, values = GRIDS[args.grid][algo]
         for lr in LRS:
             for v in values:
-                out = os.path.join(ROOT, "checkpoints", "tuning", f"{algo}_{lr:g}_{name}{v:g}_{args.updates}")
-                if not os.path.exists(os.path.join(out, "params.msgpack")):
-                    resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
-                    subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
-                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), "--out", out, *resume],
-                                   check=True)
-                runs.append((algo, lr, name, v, out))
-    from wta_jax.evaluate import gap_to_exact
-    from wta_jax.plan import load_policy, plan_set
-
-    p, data, exact = load(valid)
-    rows = []
-    for algo, lr, name, v, out in runs:
-        t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
-        g = gap_to_exact(data, p, t, q, exact)
-        with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
-            seconds = json.load(fh)["summary"]["seconds"]
-        rows.append({"algo": algo, "lr": lr, name: v, "feasible": g["feasible"], "mean_gap": g["mean_gap"],
-                     "seconds": seconds})
-        print(f"{algo:8s} lr {lr:g} {name} {v:g}: feasible {g['feasible']:6.1%}, mean gap "
-              f"{100 * g['mean_gap']:6.2f} %", flush=True)
+                for loss in (None, "forward-kl") if algo != "rainbow" else (None,):
+                    key = run_key(algo, lr, name, v, args.updates, loss)
+                    path = os.path.join(scores_dir, key + ".json")
+                    if os.path.exists(path):
+                        with open(path, encoding="utf-8") as fh:
+                            rows.append(json.load(fh))
+                    elif loss is None:
+                        missing.append(key)
+    if not rows:
+        print(f"no scored runs in {scores_dir}: nothing written")
+        return
     best = {}
     for algo in args.algos:
         mine = [r for r in rows if r["algo"] == algo]
-        best[algo] = min(mine, key=lambda r: (-r["feasible"], r["mean_gap"]))
+        if mine:
+            best[algo] = min(mine, key=lambda r: (-r["feasible"], r["mean_gap"]))
     command = "python experiments/tune_baselines.py" + (f" --grid {args.grid}" if args.grid != "first" else "") \
         + (f" --updates {args.updates}" if args.updates != 150 else "") \
         + (f" --name {args.name}" if args.name != "tuning" else "")
     lines = [f"Validation (256 Helsinki s1 scenarios, seed 555), greedy plans with the guard, after {args.updates} "
-             f"updates per run (`{command}`); the best of each algorithm (most feasible, then least gap) in bold.", "",
-             "| algo | lr | key hyperparameter | feasible | mean gap | wall time |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             f"updates per run (`{command}`; forward-KL rows: `--actor-loss forward-kl`); the best of each algorithm "
+             "(most feasible, then least gap) in bold.", "",
+             "| algo | lr | key hyperparameter | actor loss | feasible | mean gap | wall time |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         name = GRIDS[args.grid][r["algo"]][0]
         mark = "**" if r is best[r["algo"]] else ""
-        lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r['feasible']:.1%} | "
-                     f"{mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
+        lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r.get('actor_loss', 'default')} | "
+                     f"{r['feasible']:.1%} | {mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
+    if missing:
+        lines += ["", "Not yet run: " + ", ".join(f"`{m}`" for m in missing) + "."]
     write_report(os.path.join(HERE, "results", args.name),
-                 {"grid": args.grid, "updates": args.updates, "validation_set": os.path.basename(valid), "rows": rows,
-                  "best": best},
+                 {"grid": args.grid, "updates": args.updates, "rows": rows, "best": best, "missing": missing},
                  "\n".join(lines) + "\n")
 
 
