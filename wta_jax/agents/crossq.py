@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from wta_jax.agents.diagnostics import not_computed
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (example_transition, gate, gather, make_buffer, masked_log_softmax, observe,
                                    probe_observations, strong)
@@ -121,7 +122,7 @@ def make_parts(cfg, params_model: Params):
         b = cfg.batch_size
 
         def grad_step(r: RunnerState, xs):
-            k, j = xs
+            k, policy_step = xs
             batch = buffer.sample(r.buffer, k).experience
             obs, obs_next = observe(env, batch.state), observe(env, batch.next_state)
             alpha = jnp.exp(r.log_alpha)
@@ -162,25 +163,27 @@ def make_parts(cfg, params_model: Params):
                 q_now = twin_q(q_train(critics["params"], critics["batch_stats"], obs, w_now)[0], cfg.actor_q)
             stepped, (a_loss, entropy, h_bar, a_norm) = policy_and_temperature(cfg, actor, tx_actor, tx_alpha, r,
                                                                                obs, q_now, alpha)
-            delayed = gate(j % cfg.policy_delay == cfg.policy_delay - 1, stepped,
+            delayed = gate(policy_step, stepped,
                            (r.params, r.actor_opt, r.log_alpha, r.alpha_opt))
             params, actor_opt, log_alpha, alpha_opt = delayed
             new = r.replace(params=params, critic=critics, critic_opt=critic_opt, actor_opt=actor_opt,
                             log_alpha=log_alpha, alpha_opt=alpha_opt)
             return gate(learn, new, r), ((c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean), a_norm)
 
-        steps = runner.update * cfg.grad_steps + jnp.arange(cfg.grad_steps)  # the delay counts across updates
+        # The policy and temperature step on every policy_delay-th critic step, counted across updates.
+        steps = runner.update * cfg.grad_steps + jnp.arange(cfg.grad_steps)
+        policy_steps = steps % cfg.policy_delay == cfg.policy_delay - 1
         r, (aux, a_norm) = jax.lax.scan(grad_step, runner.replace(buffer=buf),
-                                        (jax.random.split(k_learn, cfg.grad_steps), steps))
+                                        (jax.random.split(k_learn, cfg.grad_steps), policy_steps))
         r = r.replace(key=key, update=runner.update + 1)
         # Diagnostics of one twin in inference mode (the running statistics), on a probe minibatch; the actor's
         # gradient norm over the steps that took a policy step.
-        diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
+        diagnostics = not_computed(DIAGNOSTICS)
         if cfg.diagnostics:
             obs_p = probe_observations(env, buffer, r.buffer, jax.random.fold_in(k_learn, cfg.grad_steps))
             twin0 = jax.tree_util.tree_map(lambda x: x[0], r.critic)
             _, inter = critic.apply(twin0, obs_p, mutable=["intermediates"])
-            took = (steps % cfg.policy_delay == cfg.policy_delay - 1).astype(jnp.float32)
+            took = policy_steps.astype(jnp.float32)
             diagnostics = soft_diagnostics(actor, runner.params, r.params, runner.critic["params"],
                                            r.critic["params"], inter["intermediates"], obs_p,
                                            jnp.sum(a_norm * took) / jnp.maximum(took.sum(), 1.0))

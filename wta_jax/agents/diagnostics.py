@@ -149,6 +149,11 @@ Q_LAYERS = tuple(layer for layer in LAYERS if layer[1][0] == "encoder")
 CRITIC_LAYERS = tuple(layer for layer in Q_LAYERS if layer[0] != "context") + (("context", ("context_act",), None),)
 
 
+def not_computed(columns: tuple[str, ...]) -> dict[str, chex.Array]:
+    """NaN for every column: the diagnostics of an update run with ``diagnostics=False``."""
+    return {c: jnp.full((), jnp.nan) for c in columns}
+
+
 def replay_columns(groups: tuple[str, ...], layers=ACTOR_LAYERS, critic: bool = True) -> tuple[str, ...]:
     """The diagnostics columns of a replay baseline: :func:`feed_forward_diagnostics`' of its acting network's
     ``layers``, ``dormant_critic`` (``critic``), and :func:`norms`' of its parameter ``groups``."""

@@ -34,7 +34,8 @@ import optax
 from flax import struct
 
 from wta_jax.env import AssignmentEnv, EnvData, Observation, mean_where, normalised_reward
-from wta_jax.agents.diagnostics import COLUMNS as DIAGNOSTICS, layer_diagnostics, parameter_diagnostics
+from wta_jax.agents.diagnostics import (COLUMNS as DIAGNOSTICS, layer_diagnostics, not_computed,
+                                        parameter_diagnostics)
 from wta_jax.agents.imitation import imitation_loss, sample_expert
 from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
@@ -244,7 +245,7 @@ def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callab
             diagnostics = {**layer_diagnostics(inter["intermediates"], obs_p, cfg.recurrent),
                            **parameter_diagnostics(runner_params, params, grad_norm)}
         else:
-            diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
+            diagnostics = not_computed(DIAGNOSTICS)
         metrics = {
             "update": runner.update,
             "env_steps": runner.update * cfg.num_steps * n_env,

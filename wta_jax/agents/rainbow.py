@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from wta_jax.agents.diagnostics import Q_LAYERS, feed_forward_diagnostics, norms, replay_columns
+from wta_jax.agents.diagnostics import Q_LAYERS, feed_forward_diagnostics, norms, not_computed, replay_columns
 from wta_jax.agents.networks import NEG_INF, Embedding, Encoder, feed_forward_context
 from wta_jax.agents.replay import (Transition, buffer_size, episode_metrics, example_transition, first_observation,
                                    gate, gather, make_buffer, masked_argmax, observe, probe_observations, strong)
@@ -266,8 +266,9 @@ def make_parts(cfg, params_model: Params):
         metrics = episode_metrics(runner.update, cfg.num_envs * env.N, stats)
         metrics.update({"loss": loss.mean(), "q_mean": q.mean(), "priority_mean": pr.mean(),
                         "per_beta": beta, "buffer_items": buffer_size(buf).astype(jnp.float32)})
-        metrics.update({c: jnp.full((), jnp.nan) for c in DIAGNOSTICS})
-        if cfg.diagnostics:
+        if not cfg.diagnostics:
+            metrics.update(not_computed(DIAGNOSTICS))
+        else:
             obs_p = probe_observations(env, buffer, buf, jax.random.fold_in(k_learn, cfg.grad_steps))
             _, inter = net.apply(params, obs_p, method=net.q, mutable=["intermediates"])  # noise off
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from wta_jax.agents.diagnostics import critic_dormant, feed_forward_diagnostics, norms, replay_columns
+from wta_jax.agents.diagnostics import critic_dormant, feed_forward_diagnostics, norms, not_computed, replay_columns
 from wta_jax.agents.networks import OptionQ
 from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transition, first_observation, gate, gather,
                                    make_buffer, masked_entropy, masked_log_softmax, observe, probe_observations,
@@ -346,7 +346,7 @@ def make_parts(cfg, params_model: Params):
         r, (aux, a_norm) = jax.lax.scan(grad_step, runner.replace(buffer=buf),
                                         jax.random.split(k_learn, cfg.grad_steps))
         r = r.replace(key=key, update=runner.update + 1)
-        diagnostics = {c: jnp.full((), jnp.nan) for c in DIAGNOSTICS}
+        diagnostics = not_computed(DIAGNOSTICS)
         if cfg.diagnostics:
             obs_p = probe_observations(env, buffer, r.buffer, jax.random.fold_in(k_learn, cfg.grad_steps))
             _, inter = critic.apply(jax.tree_util.tree_map(lambda x: x[0], r.critic), obs_p,
