@@ -5,7 +5,9 @@ plans on held-out s1 sets of the training map (Helsinki, seed 999) and of a map 
     python experiments/baselines.py --env-steps 1792000 --seeds 3    # what one session's CPU allowed
 
 Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be added to a finished study and
-an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``; ``--algos``
+an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``, whose
+``params.msgpack`` and ``config.json`` are committed (so a study spread over sessions keeps its finished runs,
+and a run with them is never retrained; see checkpoints/README.md); ``--algos``
 also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
 default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
 with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
