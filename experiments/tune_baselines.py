@@ -63,7 +63,7 @@ def main(argv=None):
     scores_dir = os.path.join(HERE, "results", "tuning_runs", args.name)
     if not args.table_only:
         train_runs(args, scores_dir)
-    write_table(args, scores_dir)
+    write_table(args, scores_dir, os.path.join(HERE, "results", args.name))
 
 
 def train_runs(args, scores_dir: str) -> None:
@@ -108,8 +108,9 @@ def train_runs(args, scores_dir: str) -> None:
                 print(f"{key}: feasible {g['feasible']:6.1%}, mean gap {100 * g['mean_gap']:6.2f} %", flush=True)
 
 
-def write_table(args, scores_dir: str) -> None:
-    """The table of every scored run of this grid and updates (all sessions'), the missing ones named."""
+def write_table(args, scores_dir: str, stem: str) -> None:
+    """``<stem>.json`` and ``.md``: the table of every scored run in ``scores_dir`` of this grid and number of
+    updates (all sessions'), the best of each algorithm marked and the grid's runs not yet scored named."""
     rows, missing = [], []
     for algo in args.algos:
         name, values = GRIDS[args.grid][algo]
@@ -146,8 +147,7 @@ def write_table(args, scores_dir: str) -> None:
                      f"{r['feasible']:.1%} | {mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
     if missing:
         lines += ["", "Not yet run: " + ", ".join(f"`{m}`" for m in missing) + "."]
-    write_report(os.path.join(HERE, "results", args.name),
-                 {"grid": args.grid, "updates": args.updates, "rows": rows, "best": best, "missing": missing},
+    write_report(stem, {"grid": args.grid, "updates": args.updates, "rows": rows, "best": best, "missing": missing},
                  "\n".join(lines) + "\n")
 
 

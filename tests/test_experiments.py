@@ -229,3 +229,31 @@ def test_report_includes_the_tables_on_disk(tmp_path):
                          str(tmp_path), "results/")
     assert "| a |" in text and "](results/fig5_comparison_s1.png)" in text
     assert "`table3` has not been run yet" in text and text.startswith("intro") and "end" in text
+
+
+def test_tuning_table_from_the_score_files(tmp_path):
+    """The baselines' tuning table is built from the per-run score files (a grid finished over several
+    sessions): every scored run a row, the best of an algorithm (most feasible, then least gap) marked, the
+    grid's unscored runs named, and nothing written when nothing is scored."""
+    import argparse
+
+    from experiments import tune_baselines as tb
+
+    scores = tmp_path / "scores"
+    scores.mkdir()
+    args = argparse.Namespace(grid="replay", algos=["crossq"], updates=1000, name="t")
+    tb.write_table(args, str(scores), str(tmp_path / "t"))
+    assert not (tmp_path / "t.json").exists()
+    made = [(1e-3, 4, None, 1.0, 0.12), (1e-3, 16, None, 1.0, 0.08), (1e-3, 16, "forward-kl", 0.99, 0.05)]
+    for lr, steps, loss, feasible, gap in made:
+        key = tb.run_key("crossq", lr, "grad_steps", steps, 1000, loss)
+        (scores / f"{key}.json").write_text(json.dumps(
+            {"algo": "crossq", "lr": lr, "grad_steps": steps, "actor_loss": loss or "default", "feasible": feasible,
+             "mean_gap": gap, "seconds": 10.0, "run": key}))
+    tb.write_table(args, str(scores), str(tmp_path / "t"))
+    doc = json.loads((tmp_path / "t.json").read_text())
+    assert len(doc["rows"]) == 3
+    assert doc["best"]["crossq"]["run"] == "crossq_0.001_grad_steps16_1000"  # the 99 % feasible one is not
+    assert doc["missing"] == ["crossq_0.0003_grad_steps4_1000", "crossq_0.0003_grad_steps16_1000"]
+    md = (tmp_path / "t.md").read_text()
+    assert "**8.00 %**" in md and "| forward-kl | 99.0% | 5.00 % |" in md and "Not yet run" in md
