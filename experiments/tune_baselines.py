@@ -54,12 +54,12 @@ def main(argv=None):
     ap.add_argument("--name", default="tuning", help="results file stem in experiments/results/")
     ap.add_argument("--lrs", type=float, nargs="+", default=list(LRS), help="train only these learning rates")
     ap.add_argument("--values", type=float, nargs="+", help="train only these values of the key hyperparameter")
-    ap.add_argument("--actor-loss", choices=["reverse-kl", "forward-kl"],
-                    help="SAC's and CrossQ's policy step (default: the algorithm's); forward-kl runs end in _fkl")
+    ap.add_argument("--actor-loss", choices=["reverse-kl", "forward-kl"], default="reverse-kl",
+                    help="SAC's and CrossQ's policy step, passed to every run (the grids were defined with the "
+                         "reverse KL, the default before the replay tuning); forward-kl runs end in _fkl and "
+                         "leave Rainbow out")
     ap.add_argument("--table-only", action="store_true", help="write the table from the scores on disk, train nothing")
     args = ap.parse_args(argv)
-    if args.actor_loss and "rainbow" in args.algos:
-        ap.error("--actor-loss is SAC's and CrossQ's option; drop rainbow from --algos")
     scores_dir = os.path.join(HERE, "results", "tuning_runs", args.name)
     if not args.table_only:
         train_runs(args, scores_dir)
@@ -79,14 +79,16 @@ def train_runs(args, scores_dir: str) -> None:
     from wta_jax.plan import load_policy, plan_set
 
     p, data, exact = load(valid)
-    loss = ["--actor-loss", args.actor_loss] if args.actor_loss else []
     for algo in args.algos:
+        if algo == "rainbow" and args.actor_loss == "forward-kl":
+            continue
+        loss = [] if algo == "rainbow" else ["--actor-loss", args.actor_loss]
         name, values = GRIDS[args.grid][algo]
         for lr in args.lrs:
             for v in values:
                 if args.values and v not in args.values:
                     continue
-                key = run_key(algo, lr, name, v, args.updates, args.actor_loss)
+                key = run_key(algo, lr, name, v, args.updates, None if algo == "rainbow" else args.actor_loss)
                 score = os.path.join(scores_dir, key + ".json")
                 if os.path.exists(score):
                     continue
@@ -99,8 +101,9 @@ def train_runs(args, scores_dir: str) -> None:
                 t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
                 g = gap_to_exact(data, p, t, q, exact)
                 with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
-                    seconds = json.load(fh)["summary"]["seconds"]
-                row = {"algo": algo, "lr": lr, name: v, "actor_loss": args.actor_loss or "default",
+                    recorded = json.load(fh)
+                seconds = recorded["summary"]["seconds"]
+                row = {"algo": algo, "lr": lr, name: v, "actor_loss": recorded["train_config"].get("actor_loss", "-"),
                        "feasible": g["feasible"], "mean_gap": g["mean_gap"], "seconds": seconds,
                        "validation_set": os.path.basename(valid), "run": key}
                 os.makedirs(scores_dir, exist_ok=True)
@@ -137,13 +140,13 @@ def write_table(args, scores_dir: str, stem: str) -> None:
         + (f" --name {args.name}" if args.name != "tuning" else "")
     lines = [f"Validation (256 Helsinki s1 scenarios, seed 555), greedy plans with the guard, after {args.updates} "
              f"updates per run (`{command}`; forward-KL rows: `--actor-loss forward-kl`); the best of each algorithm "
-             "(most feasible, then least gap) in bold.", "",
+             "(most feasible, then least gap) in bold; wall times with other jobs beside, not comparable.", "",
              "| algo | lr | key hyperparameter | actor loss | feasible | mean gap | wall time |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         name = GRIDS[args.grid][r["algo"]][0]
         mark = "**" if r is best[r["algo"]] else ""
-        lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r.get('actor_loss', 'default')} | "
+        lines.append(f"| {r['algo']} | {r['lr']:g} | {name} {r[name]:g} | {r.get('actor_loss', '-')} | "
                      f"{r['feasible']:.1%} | {mark}{100 * r['mean_gap']:.2f} %{mark} | {r['seconds']:.0f} s |")
     if missing:
         lines += ["", "Not yet run: " + ", ".join(f"`{m}`" for m in missing) + "."]

@@ -243,6 +243,17 @@ class SACConfig(SoftConfig):
     """Discrete SAC (wta_jax.agents.sac)."""
 
     algo: str = _f("sac", ALGO_HELP, list(ALGOS))
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
+                            "(1.79 M env steps, the tuning's budget): 11.1 min at the 2,690 env steps/s of "
+                            "wta bench --what train --algo sac on this 2-core CPU")
+    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner with grad_steps 16 "
+                         "(experiments/results/tuning_replay_1000.md)")
+    grad_steps: int = _f(16, "gradient steps per update (4 replayed each transition 0.57 times: under-trained "
+                             "critics; the replay tuning's winner, experiments/results/tuning_replay_1000.md)")
+    actor_loss: str = _f("forward-kl", "the policy step (see SoftConfig): the forward KL, since the reverse KL "
+                                       "lost the reserve actions the critics rate best (1,000 updates at the "
+                                       "winning lr and grad_steps: validation gap 11.02 -> 4.35 %, "
+                                       "experiments/results/tuning_replay_1000.md)", ["reverse-kl", "forward-kl"])
     tau: float = _f(0.005, "Polyak step of the target critics")
 
     ALGOS = ("sac",)
@@ -253,8 +264,16 @@ class CrossQConfig(SoftConfig):
     """CrossQ adapted to discrete actions (wta_jax.agents.crossq)."""
 
     algo: str = _f("crossq", ALGO_HELP, list(ALGOS))
-    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
-                            "(1.79 M env steps) took 15.4 min on this 2-core CPU with other jobs running")
+    updates: int = _f(800, "updates (each: one episode per environment, then grad_steps gradient steps); 800 "
+                           "(1.43 M env steps) fit 20 min: with 16 gradient steps an update, 1,397 env steps/s "
+                           "on this 2-core CPU (wta bench --what train --algo crossq), 1,000 would take 21.4 min")
+    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner with grad_steps 16 "
+                         "(experiments/results/tuning_replay_1000.md)")
+    grad_steps: int = _f(16, "gradient steps per update (the replay tuning's winner: 8.11 % validation gap against "
+                             "28.28 % with 4 at lr 1e-3, experiments/results/tuning_replay_1000.md)")
+    actor_loss: str = _f("forward-kl", "the policy step (see SoftConfig): the forward KL (1,000 updates at the "
+                                       "winning lr and grad_steps: validation gap 8.11 -> 7.17 %, "
+                                       "experiments/results/tuning_replay_1000.md)", ["reverse-kl", "forward-kl"])
     adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
     policy_delay: int = _f(1, "critic steps per policy and temperature step (the authors' 3 leaves a short run's "
                               "actor 1,333 steps: 24.45 % validation gap at 1,000 updates against 19.12 % with 1, "
