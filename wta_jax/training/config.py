@@ -215,11 +215,18 @@ class SoftConfig(ReplayConfig):
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
                              "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
                              "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
-    actor_loss: str = _f("reverse-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
+    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner for both, with "
+                         "grad_steps 16 (experiments/results/tuning_replay_1000.md)")
+    grad_steps: int = _f(16, "gradient steps per update; 4 replayed each transition 0.57 times and left the critics "
+                             "under-trained (1,000 updates at lr 1e-3: validation gap 22.83 -> 11.02 % SAC, "
+                             "28.28 -> 8.11 % CrossQ, README: Tuning at the comparison's budget)")
+    actor_loss: str = _f("forward-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
                                        "softmax(Q / alpha) ('reverse-kl'; its gradient vanishes on actions the "
-                                       "actor has ruled out) or the forward KL, the cross-entropy of that policy "
-                                       "('forward-kl'; 300-update runs: gap 18.3 -> 19.9 % SAC, 28.7 -> 25.9 % "
-                                       "CrossQ, experiments/results/soft_actor_loss.md)", ["reverse-kl", "forward-kl"])
+                                       "actor has ruled out, and it lost the reserves the critics rate best) or "
+                                       "the forward KL, the cross-entropy of that policy ('forward-kl'; 1,000 "
+                                       "updates at the winning lr and grad_steps: 11.02 -> 4.35 % SAC, 8.11 -> "
+                                       "7.17 % CrossQ, experiments/results/tuning_replay_1000.md)",
+                         ["reverse-kl", "forward-kl"])
     explore: float = _f(0.0, "share of the rollout's actions drawn as a uniformly random legal choice (reserve or "
                              "a target, then one of its legal paths) instead of from the policy; the critics' "
                              "targets stay the policy's (300-update runs at 0.1 / 0.3: gap 18.3 -> 20.1 / 23.9 % "
@@ -246,14 +253,6 @@ class SACConfig(SoftConfig):
     updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
                             "(1.79 M env steps, the tuning's budget): 11.1 min at the 2,690 env steps/s of "
                             "wta bench --what train --algo sac on this 2-core CPU")
-    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner with grad_steps 16 "
-                         "(experiments/results/tuning_replay_1000.md)")
-    grad_steps: int = _f(16, "gradient steps per update (4 replayed each transition 0.57 times: under-trained "
-                             "critics; the replay tuning's winner, experiments/results/tuning_replay_1000.md)")
-    actor_loss: str = _f("forward-kl", "the policy step (see SoftConfig): the forward KL, since the reverse KL "
-                                       "lost the reserve actions the critics rate best (1,000 updates at the "
-                                       "winning lr and grad_steps: validation gap 11.02 -> 4.35 %, "
-                                       "experiments/results/tuning_replay_1000.md)", ["reverse-kl", "forward-kl"])
     tau: float = _f(0.005, "Polyak step of the target critics")
 
     ALGOS = ("sac",)
@@ -267,13 +266,6 @@ class CrossQConfig(SoftConfig):
     updates: int = _f(800, "updates (each: one episode per environment, then grad_steps gradient steps); 800 "
                            "(1.43 M env steps) fit 20 min: with 16 gradient steps an update, 1,397 env steps/s "
                            "on this 2-core CPU (wta bench --what train --algo crossq), 1,000 would take 21.4 min")
-    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner with grad_steps 16 "
-                         "(experiments/results/tuning_replay_1000.md)")
-    grad_steps: int = _f(16, "gradient steps per update (the replay tuning's winner: 8.11 % validation gap against "
-                             "28.28 % with 4 at lr 1e-3, experiments/results/tuning_replay_1000.md)")
-    actor_loss: str = _f("forward-kl", "the policy step (see SoftConfig): the forward KL (1,000 updates at the "
-                                       "winning lr and grad_steps: validation gap 8.11 -> 7.17 %, "
-                                       "experiments/results/tuning_replay_1000.md)", ["reverse-kl", "forward-kl"])
     adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
     policy_delay: int = _f(1, "critic steps per policy and temperature step (the authors' 3 leaves a short run's "
                               "actor 1,333 steps: 24.45 % validation gap at 1,000 updates against 19.12 % with 1, "
