@@ -46,6 +46,17 @@ def run_key(algo: str, lr: float, name: str, value: float, updates: int, actor_l
     return f"{algo}_{lr:g}_{name}{value:g}_{updates}" + ("_fkl" if actor_loss == "forward-kl" else "")
 
 
+def grid_runs(grid: str, algos, updates: int, losses=("reverse-kl", "forward-kl")):
+    """Every run of ``grid`` for ``algos``: ``(algo, lr, name, value, actor_loss, key)``, the soft baselines'
+    once per actor loss in ``losses``, Rainbow's once (``actor_loss`` None)."""
+    for algo in algos:
+        name, values = GRIDS[grid][algo]
+        for lr in LRS:
+            for v in values:
+                for loss in (None,) if algo == "rainbow" else losses:
+                    yield algo, lr, name, v, loss, run_key(algo, lr, name, v, updates, loss)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", choices=list(GRIDS), default="first")
@@ -71,6 +82,15 @@ def train_runs(args, scores_dir: str) -> None:
 
     Each score is written to ``experiments/results/tuning_runs/<name>/<run>.json`` as soon as it is known, so
     a study spread over several sessions (whose ``checkpoints/`` do not survive) keeps every finished run."""
+    todo = []
+    for algo, lr, name, v, loss, key in grid_runs(args.grid, args.algos, args.updates, (args.actor_loss,)):
+        if loss is None and args.actor_loss == "forward-kl":
+            continue  # Rainbow has no forward-KL runs
+        if lr in args.lrs and (not args.values or v in args.values) \
+                and not os.path.exists(os.path.join(scores_dir, key + ".json")):
+            todo.append((algo, lr, name, v, loss, key))
+    if not todo:
+        return
     train_set = make_set(None, "s1", 1000, 0, os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz"))
     valid = make_set(None, "s1", 256, 555, os.path.join(HERE, "results", "sets", "valid_s1_256_555.npz"))
     wta = os.path.join(os.path.dirname(sys.executable), "wta")
@@ -79,54 +99,36 @@ def train_runs(args, scores_dir: str) -> None:
     from wta_jax.plan import load_policy, plan_set
 
     p, data, exact = load(valid)
-    for algo in args.algos:
-        if algo == "rainbow" and args.actor_loss == "forward-kl":
-            continue
-        loss = [] if algo == "rainbow" else ["--actor-loss", args.actor_loss]
-        name, values = GRIDS[args.grid][algo]
-        for lr in args.lrs:
-            for v in values:
-                if args.values and v not in args.values:
-                    continue
-                key = run_key(algo, lr, name, v, args.updates, None if algo == "rainbow" else args.actor_loss)
-                score = os.path.join(scores_dir, key + ".json")
-                if os.path.exists(score):
-                    continue
-                out = os.path.join(ROOT, "checkpoints", "tuning", key)
-                if not os.path.exists(os.path.join(out, "params.msgpack")):
-                    resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
-                    subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
-                                    "--lr", str(lr), f"--{name.replace('_', '-')}", str(v), *loss, "--out", out,
-                                    *resume], check=True)
-                t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
-                g = gap_to_exact(data, p, t, q, exact)
-                with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
-                    recorded = json.load(fh)
-                seconds = recorded["summary"]["seconds"]
-                row = {"algo": algo, "lr": lr, name: v, "actor_loss": recorded["train_config"].get("actor_loss", "-"),
-                       "feasible": g["feasible"], "mean_gap": g["mean_gap"], "seconds": seconds,
-                       "validation_set": os.path.basename(valid), "run": key}
-                os.makedirs(scores_dir, exist_ok=True)
-                atomic_write_text(score, json.dumps(row, indent=1))
-                print(f"{key}: feasible {g['feasible']:6.1%}, mean gap {100 * g['mean_gap']:6.2f} %", flush=True)
+    for algo, lr, name, v, loss, key in todo:
+        out = os.path.join(ROOT, "checkpoints", "tuning", key)
+        if not os.path.exists(os.path.join(out, "params.msgpack")):
+            resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
+            subprocess.run([wta, "train", "--algo", algo, "--set", train_set, "--updates", str(args.updates),
+                            "--lr", str(lr), f"--{name.replace('_', '-')}", str(v),
+                            *(["--actor-loss", loss] if loss else []), "--out", out, *resume], check=True)
+        t, q = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
+        g = gap_to_exact(data, p, t, q, exact)
+        with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
+            recorded = json.load(fh)
+        row = {"algo": algo, "lr": lr, name: v, "actor_loss": recorded["train_config"].get("actor_loss", "-"),
+               "feasible": g["feasible"], "mean_gap": g["mean_gap"], "seconds": recorded["summary"]["seconds"],
+               "validation_set": os.path.basename(valid), "run": key}
+        os.makedirs(scores_dir, exist_ok=True)
+        atomic_write_text(os.path.join(scores_dir, key + ".json"), json.dumps(row, indent=1))
+        print(f"{key}: feasible {g['feasible']:6.1%}, mean gap {100 * g['mean_gap']:6.2f} %", flush=True)
 
 
 def write_table(args, scores_dir: str, stem: str) -> None:
     """``<stem>.json`` and ``.md``: the table of every scored run in ``scores_dir`` of this grid and number of
     updates (all sessions'), the best of each algorithm marked and the grid's runs not yet scored named."""
     rows, missing = [], []
-    for algo in args.algos:
-        name, values = GRIDS[args.grid][algo]
-        for lr in LRS:
-            for v in values:
-                for loss in (None, "forward-kl") if algo != "rainbow" else (None,):
-                    key = run_key(algo, lr, name, v, args.updates, loss)
-                    path = os.path.join(scores_dir, key + ".json")
-                    if os.path.exists(path):
-                        with open(path, encoding="utf-8") as fh:
-                            rows.append(json.load(fh))
-                    elif loss is None:
-                        missing.append(key)
+    for *_, loss, key in grid_runs(args.grid, args.algos, args.updates):
+        path = os.path.join(scores_dir, key + ".json")
+        if os.path.exists(path):
+            with open(path, encoding="utf-8") as fh:
+                rows.append(json.load(fh))
+        elif loss != "forward-kl":  # the forward-KL runs are extras, not cells of the grid
+            missing.append(key)
     if not rows:
         print(f"no scored runs in {scores_dir}: nothing written")
         return
