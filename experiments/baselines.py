@@ -7,15 +7,18 @@ plans on held-out s1 sets of the training map (Helsinki, seed 999) and of a map 
 Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be added to a finished study and
 an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``, whose
 ``params.msgpack`` and ``config.json`` are committed (so a study spread over sessions keeps its finished runs,
-and a run with them is never retrained; see checkpoints/README.md); ``--algos``
+and a run with them is never retrained; see checkpoints/README.md), beside ``curve.csv``, the learning curve
+cut from ``metrics.csv`` (whose diagnostics are too large to keep); ``--algos``
 also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
 default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
 with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
-policy, AGA and the myopic greedy heuristic.
+policy, AGA and the myopic greedy heuristic; and ``<name>_curves.png``, each algorithm's learning curve (mean
+over its seeds, their range shaded) from the runs' ``curve.csv``.
 """
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import subprocess
@@ -40,6 +43,74 @@ VARIANTS = {"crossq-nobrn": ("crossq", ["--critic-norm", "none"]),
 
 def run_folder(name: str, env_steps: int, seed: int) -> str:
     return os.path.join(ROOT, "checkpoints", "baselines", f"{name}_{env_steps}_seed{seed}")
+
+
+CURVE_WINDOW = 14_336  # env steps each plotted point averages over: one GSPPO update (512 environments x 28 steps)
+CURVE_COLUMNS = ("update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward")
+
+
+def keep_curve(out: str) -> None:
+    """Write ``<out>/curve.csv`` (``CURVE_COLUMNS`` of every update) from the run's ``metrics.csv``, once."""
+    from wta_jax.io import atomic_write_text
+
+    src, dst = os.path.join(out, "metrics.csv"), os.path.join(out, "curve.csv")
+    if os.path.exists(dst) or not os.path.exists(src):
+        return
+    with open(src, encoding="utf-8", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    lines = [",".join(CURVE_COLUMNS)] + [",".join(r[c] for c in CURVE_COLUMNS) for r in rows]
+    atomic_write_text(dst, "\n".join(lines) + "\n")
+
+
+def read_curve(out: str) -> dict[str, np.ndarray] | None:
+    """The columns of ``<out>/curve.csv`` (None when the run has none)."""
+    path = os.path.join(out, "curve.csv")
+    if not os.path.exists(path):
+        return None
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {c: table[:, i] for i, c in enumerate(CURVE_COLUMNS)}
+
+
+def draw_curves(runs: dict, out: str, title: str) -> bool:
+    """Plot each algorithm's normalised reward against env steps, a running mean over ``CURVE_WINDOW`` env steps:
+    the mean over the seeds with a curve, their range shaded (an algorithm's runs share their update grid).
+    False if no run has a curve."""
+    from suite import COLOURS
+    from wta_jax.render import plt, save_figure
+
+    by_algo: dict[str, list] = {}
+    for (algo, _), folder in runs.items():
+        c = read_curve(folder)
+        if c is not None:
+            by_algo.setdefault(algo, []).append(c)
+    if not by_algo:
+        return False
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in axes:
+        for algo, curves in by_algo.items():
+            n = min(len(c["env_steps"]) for c in curves)
+            x = curves[0]["env_steps"][:n]
+            y = np.stack([c["normalised_reward"][:n] for c in curves])
+            # The same window of env steps for every algorithm (an off-policy update's episodes are few: noisy).
+            k = max(1, min(n, round(CURVE_WINDOW / max(x[0], 1.0))))
+            y = np.stack([np.convolve(row, np.ones(k) / k, mode="valid") for row in y])
+            x = x[k - 1:]
+            label = f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
+            ax.plot(x, y.mean(0), lw=1.3, label=label, color=COLOURS.get(algo))
+            ax.fill_between(x, y.min(0), y.max(0), alpha=0.2, color=COLOURS.get(algo), lw=0)
+        ax.axhline(0.0, color="k", lw=0.6, ls=":")
+        ax.set_xlabel("environment steps per seed")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_yscale("symlog", linthresh=0.1)
+    axes[0].set_ylim(top=0.05)
+    axes[0].set_ylabel("normalised reward -(J / J* - 1) of the training episodes")
+    axes[0].set_title(title, fontsize=9)
+    axes[1].set_ylim(-0.3, 0.01)
+    axes[1].set_title("the same, linear, near the optimum", fontsize=9)
+    axes[1].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    save_figure(fig, out, dpi=120)
+    return True
 
 
 def stale_options(out: str, algo: str, extra: list[str]) -> dict:
@@ -73,12 +144,14 @@ def train(name: str, env_steps: int, seed: int) -> str:
         check_defaults(out, algo, extra)
     if os.path.exists(os.path.join(out, "params.msgpack")):
         print(f"{algo}: run exists in {out}", flush=True)
+        keep_curve(out)
         return out
     resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
     cmd = [os.path.join(os.path.dirname(sys.executable), "wta"), "train", "--algo", algo, "--set", TRAIN_SET,
            "--env-steps", str(env_steps), "--seed", str(seed), "--seeds", "1", "--out", out, *resume, *extra]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
+    keep_curve(out)
     return out
 
 
@@ -103,6 +176,7 @@ def main(argv=None):
             stale = stale_options(out, *VARIANTS.get(a, (a, [])))
             if stale:
                 print(f"note: {out} was trained with options that are no longer the defaults: {stale}", flush=True)
+            keep_curve(out)
     else:
         # Seed by seed across the algorithms: a study cut short (this CPU needs sessions for the issue's budget)
         # still has every algorithm at its first seeds.
@@ -183,6 +257,11 @@ def main(argv=None):
     lines += ["", "| run | updates | env steps per seed | wall time |", "| --- | --- | --- | --- |"]
     for run, r in results["runs"].items():
         lines.append(f"| {run} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min |")
+    png = os.path.join(HERE, "results", f"{args.name}_curves.png")
+    title = (f"{args.env_steps:,} env steps per seed; mean over seeds, their range shaded; running mean over "
+             f"{CURVE_WINDOW:,} env steps")
+    if draw_curves(runs, png, title):
+        lines += ["", f"Learning curves: [{args.name}_curves.png]({args.name}_curves.png) (from each run's curve.csv)."]
     atomic_write_text(os.path.join(HERE, "results", f"{args.name}.md"), "\n".join(lines) + "\n")
     print("\n".join(lines))
     return results

@@ -257,3 +257,32 @@ def test_tuning_table_from_the_score_files(tmp_path):
     assert doc["missing"] == ["crossq_0.0003_grad_steps4_1000", "crossq_0.0003_grad_steps16_1000"]
     md = (tmp_path / "t.md").read_text()
     assert "**8.00 %**" in md and "| forward-kl | 99.0% | 5.00 % |" in md and "Not yet run" in md
+
+
+def test_baseline_runs_keep_their_learning_curves(tmp_path):
+    """A baselines run keeps ``curve.csv`` (the curve's columns of every update, cut from ``metrics.csv``,
+    written once), and the study's figure draws one line per algorithm from those files."""
+    from experiments import baselines as bl
+
+    runs = {}
+    for algo, seed, per_update in (("gsppo", 0, 14336), ("sac", 0, 1792), ("sac", 1, 1792)):
+        out = tmp_path / f"{algo}{seed}"
+        out.mkdir()
+        with open(out / "metrics.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["seed", "update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward", "alpha"])
+            for u in range(1, 41):
+                w.writerow([0, u, u * per_update, 1.0 + 1.0 / u, 0.9, -1.0 / u - seed, 0.01])
+        runs[algo, seed] = str(out)
+        assert bl.read_curve(str(out)) is None
+        bl.keep_curve(str(out))
+    curve = bl.read_curve(runs["sac", 1])
+    assert sorted(curve) == sorted(bl.CURVE_COLUMNS)
+    np.testing.assert_array_equal(curve["update"], np.arange(1, 41))
+    np.testing.assert_allclose(curve["normalised_reward"], -1.0 / np.arange(1, 41) - 1, rtol=1e-6)
+    (tmp_path / "sac1" / "metrics.csv").write_text("seed,update\n")  # an existing curve is not rewritten
+    bl.keep_curve(runs["sac", 1])
+    np.testing.assert_array_equal(bl.read_curve(runs["sac", 1])["update"], np.arange(1, 41))
+    assert bl.draw_curves(runs, str(tmp_path / "c.png"), "t") and (tmp_path / "c.png").stat().st_size > 0
+    assert not bl.draw_curves({("ppo", 0): str(tmp_path / "none")}, str(tmp_path / "d.png"), "t")
+    assert not (tmp_path / "d.png").exists()
