@@ -75,8 +75,7 @@ def draw_curves(runs: dict, out: str, title: str) -> bool:
     """Plot each algorithm's normalised reward against env steps, a running mean over ``CURVE_WINDOW`` env steps:
     the mean over the seeds with a curve, their range shaded (an algorithm's runs share their update grid).
     False if no run has a curve."""
-    from suite import COLOURS
-    from wta_jax.render import plt, save_figure
+    from suite import draw_reward_curves
 
     by_algo: dict[str, list] = {}
     for (algo, _), folder in runs.items():
@@ -85,32 +84,18 @@ def draw_curves(runs: dict, out: str, title: str) -> bool:
             by_algo.setdefault(algo, []).append(c)
     if not by_algo:
         return False
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax in axes:
-        for algo, curves in by_algo.items():
-            n = min(len(c["env_steps"]) for c in curves)
-            x = curves[0]["env_steps"][:n]
-            y = np.stack([c["normalised_reward"][:n] for c in curves])
-            # The same window of env steps for every algorithm (an off-policy update's episodes are few: noisy).
-            k = max(1, min(n, round(CURVE_WINDOW / max(x[0], 1.0))))
-            y = np.stack([np.convolve(row, np.ones(k) / k, mode="valid") for row in y])
-            x = x[k - 1:]
-            label = f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
-            ax.plot(x, y.mean(0), lw=1.3, label=label, color=COLOURS.get(algo))
-            ax.fill_between(x, y.min(0), y.max(0), alpha=0.2, color=COLOURS.get(algo), lw=0)
-        ax.axhline(0.0, color="k", lw=0.6, ls=":")
-        ax.set_xlabel("environment steps per seed")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_yscale("symlog", linthresh=0.1)
-    axes[0].set_ylim(top=0.05)
-    axes[0].set_ylabel("normalised reward -(J / J* - 1) of the training episodes")
-    axes[0].set_title("symmetric log scale", fontsize=9)
-    axes[1].set_ylim(-0.3, 0.01)
-    axes[1].set_title("the same, linear, near the optimum", fontsize=9)
-    fig.suptitle(title, fontsize=9)
-    axes[1].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    save_figure(fig, out, dpi=120)
+    series = {}
+    for algo, curves in by_algo.items():
+        n = min(len(c["env_steps"]) for c in curves)
+        x = curves[0]["env_steps"][:n]
+        y = np.stack([c["normalised_reward"][:n] for c in curves])
+        # The same window of env steps for every algorithm (an off-policy update's episodes are few: noisy).
+        k = max(1, min(n, round(CURVE_WINDOW / max(x[0], 1.0))))
+        y = np.stack([np.convolve(row, np.ones(k) / k, mode="valid") for row in y])
+        label = f"{algo} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
+        series[algo] = (label, x[k - 1:], y.mean(0), y.min(0), y.max(0))
+    draw_reward_curves(series, out, "symmetric log scale", (-0.3, 0.01), "the same, linear, near the optimum",
+                       ylabel="normalised reward -(J / J* - 1) of the training episodes", suptitle=title)
     return True
 
 
@@ -145,14 +130,13 @@ def train(name: str, env_steps: int, seed: int) -> str:
         check_defaults(out, algo, extra)
     if os.path.exists(os.path.join(out, "params.msgpack")):
         print(f"{algo}: run exists in {out}", flush=True)
-        keep_curve(out)
         return out
     resume = ["--resume"] if os.path.exists(os.path.join(out, "ckpt")) else []
     cmd = [os.path.join(os.path.dirname(sys.executable), "wta"), "train", "--algo", algo, "--set", TRAIN_SET,
            "--env-steps", str(env_steps), "--seed", str(seed), "--seeds", "1", "--out", out, *resume, *extra]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
-    keep_curve(out)
+    keep_curve(out)  # now, so a study cut short still has the curve of every run it finished
     return out
 
 
@@ -177,12 +161,13 @@ def main(argv=None):
             stale = stale_options(out, *VARIANTS.get(a, (a, [])))
             if stale:
                 print(f"note: {out} was trained with options that are no longer the defaults: {stale}", flush=True)
-            keep_curve(out)
     else:
         # Seed by seed across the algorithms: a study cut short (this CPU needs sessions for the issue's budget)
         # still has every algorithm at its first seeds.
         runs = {(a, s): train(a, args.env_steps, s) for s in range(args.seeds) for a in args.algos}
         runs = {(a, s): runs[a, s] for a in args.algos for s in range(args.seeds)}  # the tables' order
+    for out in runs.values():  # runs trained before, or by the same `wta train` command from elsewhere
+        keep_curve(out)
     seeds_of = {a: [s for (b, s) in runs if b == a] for a in args.algos}
     if args.train_only:
         return None

@@ -99,30 +99,13 @@ def markdown(doc: dict, name: str, cmd: str) -> str:
 
 
 def draw(doc: dict, out: str) -> None:
-    from wta_jax.render import plt, save_figure
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax in axes:
-        for algo, c in doc["curves"].items():
-            x = np.asarray(c["env_steps"])
-            colour = suite.COLOURS.get(algo)
-            ax.plot(x, c["mean"], lw=1.4, label=algo, color=colour)
-            ax.fill_between(x, c["lo"], c["hi"], alpha=0.2, color=colour, lw=0)
-        ax.axhline(0.0, color="k", lw=0.6, ls=":")
-        ax.set_xlabel("environment steps per seed")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_yscale("symlog", linthresh=0.1)
-    axes[0].set_ylim(top=0.05)
-    axes[0].set_ylabel("normalised reward -(J / J* - 1)")
-    axes[0].set_title(f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
-                      f"bootstrap band)", fontsize=9)
+    series = {algo: (algo, np.asarray(c["env_steps"]), c["mean"], c["lo"], c["hi"])
+              for algo, c in doc["curves"].items()}
     # The last stretch on a linear scale: down to -0.5, or to the best algorithm's final level if lower.
     best_final = max(float(np.nanmean(f["normalised_reward"])) for f in doc["final"].values())
-    axes[1].set_ylim(min(-0.5, 1.5 * best_final), 0.02)
-    axes[1].set_title("the same, linear, the last stretch", fontsize=9)
-    axes[1].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    save_figure(fig, out, dpi=120)
+    suite.draw_reward_curves(
+        series, out, f"Fig. {doc['figure']}: {doc['kind']}, {doc['family']} ({doc['seeds']} seeds, mean and 95 % "
+        f"bootstrap band)", (min(-0.5, 1.5 * best_final), 0.02), "the same, linear, the last stretch")
 
 
 def main(argv=None):

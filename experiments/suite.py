@@ -199,6 +199,34 @@ def curve(rows: list[dict], key: str, seeds: int, rng_seed: int = 0) -> dict:
             "hi": hi.tolist(), "per_seed": table.T.tolist()}
 
 
+def draw_reward_curves(series: dict, out: str, title: str, linear_ylim: tuple[float, float], linear_title: str,
+                       ylabel: str = "normalised reward -(J / J* - 1)", suptitle: str | None = None) -> None:
+    """Learning curves in two panels against env steps per seed, a symmetric log scale and a linear one (its
+    y range ``linear_ylim``): ``series`` maps an algorithm to ``(label, x, mean, lo, hi)``, the band between
+    ``lo`` and ``hi`` shaded in the algorithm's colour."""
+    from wta_jax.render import plt, save_figure
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in axes:
+        for algo, (label, x, mean, lo, hi) in series.items():
+            ax.plot(x, mean, lw=1.4, label=label, color=COLOURS.get(algo))
+            ax.fill_between(x, lo, hi, alpha=0.2, color=COLOURS.get(algo), lw=0)
+        ax.axhline(0.0, color="k", lw=0.6, ls=":")
+        ax.set_xlabel("environment steps per seed")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_yscale("symlog", linthresh=0.1)
+    axes[0].set_ylim(top=0.05)
+    axes[0].set_ylabel(ylabel)
+    axes[0].set_title(title, fontsize=9)
+    axes[1].set_ylim(*linear_ylim)
+    axes[1].set_title(linear_title, fontsize=9)
+    axes[1].legend(fontsize=8, loc="lower right")
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, out, dpi=120)
+
+
 def bootstrap_interval(table: np.ndarray, rng_seed: int = 0, draws: int = 2000, level: float = 0.95):
     """The ``level`` percentile interval of the mean over the columns (seeds) of ``table [rows, seeds]``,
     resampling the seeds with replacement (the same draws for every row)."""
