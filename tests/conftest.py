@@ -11,6 +11,14 @@ import os
 # experiments and every `wta` command always run those.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
+# Under pytest-xdist (the README's `-n 2`), each worker process keeps its own cache folder (XLA's compiled
+# programs, the cached optima of sets): JAX writes a compiled program to its cache file in place, so a worker
+# could read another's half-written file.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    from preprocessing.scenarios import default_cache_dir  # noqa: E402  (imports no JAX)
+
+    os.environ["WTA_CACHE_DIR"] = os.path.join(default_cache_dir(), "xdist-" + os.environ["PYTEST_XDIST_WORKER"])
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
