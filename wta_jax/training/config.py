@@ -168,9 +168,13 @@ class RainbowConfig(ReplayConfig):
 
     algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
     updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
-                            "(1.79 M env steps) took 14.7 min on this 2-core CPU, 2,000 would pass 20 min")
+                            "(1.79 M env steps): 17.5 min at the 1,711 env steps/s of wta bench --what train "
+                            "--algo rainbow with 16 gradient steps an update on this 2-core CPU")
     lr: float = _f(1e-3, "learning rate (Adam); 1,000-update runs: lr 1e-3 with sigma 0.1 gave 5.18 %, the 150-update "
                          "tuning's winner (3e-4, 0.5) 9.95 % (experiments/results/baselines*.md)")
+    grad_steps: int = _f(16, "gradient steps per update; the replay tuning's winner with lr 1e-3 (1,000 updates: "
+                             "validation gap 8.29 % with 4, 3.83 % with 16; lr 3e-4: 9.59 / 8.26 %, "
+                             "experiments/results/tuning_replay_1000.md)")
     adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
     n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
     num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
