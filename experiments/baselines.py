@@ -230,10 +230,11 @@ def main(argv=None):
     for algo, by_set in results["summary"].items():
         h, z = by_set["helsinki"], by_set["zug"]
         wall = np.mean([results["runs"][f"{algo} seed {s}"]["seconds"] for s in seeds_of[algo]]) / 60
+        spread = (lambda r: f" +- {100 * r['std_gap']:.2f}" if r["seeds"] > 1 else "")  # noqa: E731 (no std of one)
         lines.append(f"| {algo} ({h['seeds']} seed{'s' if h['seeds'] > 1 else ''}) | {h['feasible']:.1%} "
-                     f"({h['feasible_unguarded']:.1%}) | {100 * h['mean_gap']:.2f} "
-                     f"+- {100 * h['std_gap']:.2f} % | {z['feasible']:.1%} ({z['feasible_unguarded']:.1%}) | "
-                     f"{100 * z['mean_gap']:.2f} +- {100 * z['std_gap']:.2f} % | {wall:.1f} min |")
+                     f"({h['feasible_unguarded']:.1%}) | {100 * h['mean_gap']:.2f}{spread(h)} % | "
+                     f"{z['feasible']:.1%} ({z['feasible_unguarded']:.1%}) | {100 * z['mean_gap']:.2f}{spread(z)} % | "
+                     f"{wall:.1f} min |")
     lines += ["", "Per seed:", "", "| policy | Helsinki feasible | Helsinki mean gap | Zug feasible | Zug mean gap |",
               "| --- | --- | --- | --- | --- |"]
     for label in results["sets"]["helsinki"]:
