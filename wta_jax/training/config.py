@@ -145,10 +145,14 @@ class ReplayConfig(CommonConfig):
     num_envs: int = _f(256, "environments, one whole episode each per update")
     updates: int = _f(2000, "updates (each: one episode per environment, then grad_steps gradient steps)")
     max_grad_norm: float = _f(10.0, "gradient clipping")
-    lr: float = _f(3e-4, "learning rate (Adam) of every network")
+    lr: float = _f(1e-3, "learning rate (Adam) of every network; with grad_steps 16 the replay tuning's winner for "
+                         "all three baselines (experiments/results/tuning_replay_1000.md)")
     buffer_size: int = _f(100_000, "replay buffer capacity (transitions)")
     batch_size: int = _f(256, "minibatch size")
-    grad_steps: int = _f(4, "gradient steps per update")
+    grad_steps: int = _f(16, "gradient steps per update; 4 replayed each transition 0.57 times and left the networks "
+                             "under-trained (1,000 updates at lr 1e-3, validation gap with 4 -> 16: Rainbow 8.29 -> "
+                             "3.83 %, SAC 22.83 -> 11.02 %, CrossQ 28.28 -> 8.11 %; README: Tuning at the "
+                             "comparison's budget)")
     learning_starts: int = _f(5_000, "environment steps before the first gradient step")
 
     ALGOS = OFF_POLICY
@@ -170,11 +174,6 @@ class RainbowConfig(ReplayConfig):
     updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps); 1,000 "
                             "(1.79 M env steps): 17.5 min at the 1,711 env steps/s of wta bench --what train "
                             "--algo rainbow with 16 gradient steps an update on this 2-core CPU")
-    lr: float = _f(1e-3, "learning rate (Adam); 1,000-update runs: lr 1e-3 with sigma 0.1 gave 5.18 %, the 150-update "
-                         "tuning's winner (3e-4, 0.5) 9.95 % (experiments/results/baselines*.md)")
-    grad_steps: int = _f(16, "gradient steps per update; the replay tuning's winner with lr 1e-3 (1,000 updates: "
-                             "validation gap 8.29 % with 4, 3.83 % with 16; lr 3e-4: 9.59 / 8.26 %, "
-                             "experiments/results/tuning_replay_1000.md)")
     adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
     n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
     num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
@@ -219,11 +218,6 @@ class SoftConfig(ReplayConfig):
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean "
                              "(300-update runs: reserves unchanged, gap 18.3 -> 18.5 % SAC, 28.7 -> 23.3 % CrossQ "
                              "on one seed, experiments/results/soft_actor_q.md)", ["min", "mean"])
-    lr: float = _f(1e-3, "learning rate (Adam) of every network; the replay tuning's winner for both, with "
-                         "grad_steps 16 (experiments/results/tuning_replay_1000.md)")
-    grad_steps: int = _f(16, "gradient steps per update; 4 replayed each transition 0.57 times and left the critics "
-                             "under-trained (1,000 updates at lr 1e-3: validation gap 22.83 -> 11.02 % SAC, "
-                             "28.28 -> 8.11 % CrossQ, README: Tuning at the comparison's budget)")
     actor_loss: str = _f("forward-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
                                        "softmax(Q / alpha) ('reverse-kl'; its gradient vanishes on actions the "
                                        "actor has ruled out, and it lost the reserves the critics rate best) or "
