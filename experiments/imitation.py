@@ -11,6 +11,16 @@ scenarios per family; never the held-out sets) every ``--eval-every`` steps, and
 step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's config, so ``wta plan
 --params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and ``<name>.png``.
 Score the export on the held-out sets with ``experiments/policy_sizes.py``.
+
+``--dagger-rounds R`` (DAgger, Ross et al. 2011): ``R`` rounds of ``--steps`` steps each; every round first
+plans the training sets with the current policy (greedy, guarded, as ``wta plan`` decodes), labels every state
+its plans reach with the first decision of the best completion of the plan so far (the exact solver with the
+plan's prefix fixed: :func:`wta_jax.agents.imitation.completion_labels`), and adds those trajectories to the
+ones it trains on (the exact plans' and every earlier round's), so the policy learns from the states its own
+mistakes lead to, not only from those on optimal plans:
+
+    python experiments/imitation.py --init wta_jax/data/policy/params.msgpack --dagger-rounds 3 --steps 400 \
+        --families s1 s2 s3 --out checkpoints/dagger --name dagger
 """
 from __future__ import annotations
 
@@ -33,14 +43,14 @@ DEFAULT_RUN = os.path.join(ROOT, "checkpoints", "default", "params.msgpack")
 
 
 def expert_plans(set_path: str):
-    """``(p, data, target, path, found)``: a set and its exact plans (:func:`wta_jax.solvers.set_plans`, solved
-    once and cached beside the set)."""
+    """``(p, data, target, path, found, J_opt)``: a set and its exact plans (:func:`wta_jax.solvers.set_plans`,
+    solved once and cached beside the set)."""
     from wta_jax.solvers import set_plans
 
     plans = set_plans(set_path)
     if plans is None:
         raise SystemExit(f"{set_path} is beyond the exact solver: no plans to imitate")
-    return (*load_data(set_path), plans["target"], plans["path"], plans["found"])
+    return (*load_data(set_path), plans["target"], plans["path"], plans["found"], plans["J_opt"])
 
 
 def main(argv=None) -> int:
@@ -57,6 +67,12 @@ def main(argv=None) -> int:
     ap.add_argument("--lr-end", type=float, default=None,
                     help="learning rate at the last step, cosine decay from --lr (default: constant --lr)")
     ap.add_argument("--value-coef", type=float, default=0.5)
+    ap.add_argument("--dagger-rounds", type=int, default=0,
+                    help="rounds of DAgger, each labelling the current policy's own plans, then --steps steps "
+                         "(0: plain cloning)")
+    ap.add_argument("--dagger-families", nargs="+", default=None,
+                    help="the families whose own plans DAgger labels (default: all; the others keep their exact "
+                         "plans only -- labelling costs one exact solve per step off the best completion)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(ROOT, "checkpoints", "imitation"))
     ap.add_argument("--name", default="imitation", help="results file stem in experiments/results/")
@@ -78,19 +94,25 @@ def main(argv=None) -> int:
     unknown = sorted({fam for fam, _ in extra_sets} - set(args.families))
     if unknown:
         raise SystemExit(f"--sets names families not in --families: {', '.join(unknown)}")
-    trajectories, sizes = [], {}
+    if args.dagger_rounds < 0:
+        raise SystemExit(f"--dagger-rounds must be >= 0, not {args.dagger_rounds}")
+    dagger_families = args.families if args.dagger_families is None else args.dagger_families
+    if set(dagger_families) - set(args.families):
+        raise SystemExit(f"--dagger-families names families not in --families: "
+                         f"{', '.join(sorted(set(dagger_families) - set(args.families)))}")
+    trajectories, sizes, sets = [], {}, {}
     for fam in args.families:
         paths = [make_set(None, fam, 1000, 0, os.path.join(RESULTS, "sets", f"train_{fam}_1000_0.npz"))]
         paths += [path for f, path in extra_sets if f == fam]
-        parts = []
+        parts, sets[fam] = [], []
         for path in paths:  # a family's sets share its sizes; their trajectories are concatenated
-            p, data, target, plan_path, found = expert_plans(path)
+            p, data, target, plan_path, found, j_opt = expert_plans(path)
             env = cfg.policy_env(p, data)
             index = np.flatnonzero(found)
             actions = expert_actions(target[index], plan_path[index], env.L)
             parts.append(expert_trajectories(env, jnp.asarray(index), jnp.asarray(actions)))
-        trajectories.append(jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=-1 if x[0].ndim == 1 else 1),
-                                                   *parts))
+            sets[fam].append((os.path.basename(path), p, data, target, plan_path, found, j_opt))
+        trajectories.append(concat(parts))
         sizes[fam] = int(trajectories[-1].final_J.shape[0])
         print(f"{fam}: {sizes[fam]} exact plans from {len(paths)} set(s)", flush=True)
     valid = {fam: load(make_set(None, fam, 256, 555, os.path.join(RESULTS, "sets", f"valid_{fam}_256_555.npz")))
@@ -104,16 +126,28 @@ def main(argv=None) -> int:
             out[fam] = {"mean_gap": g["mean_gap"], "feasible": g["feasible"]}
         return out
 
-    lr = args.lr if args.lr_end is None else optax.cosine_decay_schedule(args.lr, args.steps, args.lr_end / args.lr)
+    rounds = max(args.dagger_rounds, 1)
+    total = rounds * args.steps
+    lr = args.lr if args.lr_end is None else optax.cosine_decay_schedule(args.lr, total, args.lr_end / args.lr)
     tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
-    train = jax.jit(make_imitation(net, tx, trajectories, args.batch, args.value_coef), static_argnums=3)
     params, opt_state = init.params, tx.init(init.params)
     key = jax.random.PRNGKey(args.seed)
     curve = [{"step": 0, "seconds": 0.0, "validation": validation(params)}]
-    rows, t0 = [], time.perf_counter()
+    rows, t0, own, labelled = [], time.perf_counter(), {fam: [] for fam in args.families}, []
     best = (np.mean([v["mean_gap"] for v in curve[0]["validation"].values()]), 0, params)
     print(f"step 0: validation {curve[-1]['validation']}", flush=True)
-    for done in range(args.eval_every, args.steps + 1, args.eval_every):
+    schedule = [(r, done) for r in range(rounds) for done in range(args.eval_every, args.steps + 1, args.eval_every)]
+    for r, done in schedule:
+        if done == args.eval_every:  # a round begins: (DAgger) label the policy's own plans, then compile
+            if args.dagger_rounds:
+                for fam in dagger_families:
+                    traj, stats = own_trajectories(cfg, params, sets[fam])
+                    own[fam].append(traj)
+                    labelled.append({"round": r + 1, "family": fam, **stats})
+                    print(f"round {r + 1}: {fam} {stats}", flush=True)
+            data = trajectories + [concat(own[fam]) for fam in args.families if own[fam]]
+            train = jax.jit(make_imitation(net, tx, data, args.batch, args.value_coef), static_argnums=3)
+        done += r * args.steps
         key, k = jax.random.split(key)
         params, opt_state, m = train(params, opt_state, k, args.eval_every)
         m = {name: np.asarray(v) for name, v in m.items()}
@@ -126,10 +160,10 @@ def main(argv=None) -> int:
         if gap < best[0]:
             best = (gap, done, params)
         rate = done / seconds
-        print(f"step {done}/{args.steps} | {rate:.1f} steps/s | cross-entropy {m['cross_entropy'][-1]:.4f} | "
+        print(f"step {done}/{total} | {rate:.1f} steps/s | cross-entropy {m['cross_entropy'][-1]:.4f} | "
               f"accuracy {m['accuracy'][-1]:.3f} | validation " + ", ".join(
                   f"{f} {100 * x['mean_gap']:.2f} %" for f, x in v.items()) +
-              f" | ETA {(args.steps - done) / rate / 60:.1f} min", flush=True)
+              f" | ETA {(total - done) / rate / 60:.1f} min", flush=True)
     with open(os.path.join(args.out, "metrics.csv"), "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=["step", *METRICS])
         w.writeheader()
@@ -139,12 +173,63 @@ def main(argv=None) -> int:
     export_policy(os.path.join(args.out, "params.msgpack"), cfg, best[2], extra)
     doc = {"command": "python experiments/imitation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
            "config": vars(args), "train_scenarios": sizes, "best_step": best[1], "curve": curve,
+           "dagger": labelled,
            "seconds": time.perf_counter() - t0}
     with open(os.path.join(RESULTS, f"{args.name}.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=2)
     plot(doc, os.path.join(RESULTS, f"{args.name}.png"))
     print(f"best validation step {best[1]} (mean gap {100 * best[0]:.2f} %); wrote {args.out}/params.msgpack")
     return 0
+
+
+def concat(parts):
+    """One family's trajectories ``[N, S, ...]`` from several sets' (scenarios concatenated)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=-1 if x[0].ndim == 1 else 1), *parts)
+
+
+def own_trajectories(cfg, params, family_sets):
+    """DAgger's data for one family: the policy's guarded greedy plans of each of its training sets, replayed,
+    every step labelled with the best completion's decision (:func:`wta_jax.agents.imitation.completion_labels`,
+    the exact plans as the empty prefix's); scenarios with no exact plan, or whose plan reaches a state no
+    completion covers, are left out. Returns ``(trajectories, stats)``."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from wta_jax.agents.imitation import completion_labels, expert_actions, policy_trajectories
+    from wta_jax.plan import Policy, plan_set
+
+    parts, steps, t0 = [], 0, time.perf_counter()
+    stats = {"scenarios": 0, "steps_off_best": 0.0, "solves": 0, "dropped": 0}
+    for name, p, data, target, path, found, j_opt in family_sets:
+        env = cfg.policy_env(p, data)
+        t, q = plan_set(Policy(cfg, params), p, data)
+        last = [0.0]
+
+        def progress(done, count, name=name):
+            if time.perf_counter() - last[0] > 30 or done == count:
+                last[0] = time.perf_counter()
+                rate = done / (last[0] - t0)
+                print(f"  labelling {name}: {done}/{count} | {rate:.1f} scenarios/s | ETA "
+                      f"{(count - done) / rate / 60:.1f} min", flush=True)
+
+        labels, ok, solves = completion_labels(data, p, t, q, env.L, optimum=(target, path, j_opt),
+                                               progress=progress)
+        keep = np.flatnonzero(ok & found)  # (rows with no exact plan: the optimum passed there is not one)
+        actions = expert_actions(t, q, env.L)
+        parts.append(policy_trajectories(env, jnp.asarray(keep), jnp.asarray(actions[keep]),
+                                         jnp.asarray(labels[keep])))
+        real = np.asarray(data.scen.unit_mask)[keep]
+        stats["scenarios"] += int(keep.size)
+        steps += int(real.sum())
+        stats["steps_off_best"] += float(np.sum((labels[keep] != actions[keep]) & real))
+        stats["solves"] += solves
+        stats["dropped"] += int(len(t) - keep.size)
+        t0 = time.perf_counter()
+    stats["steps_off_best"] = round(stats["steps_off_best"] / max(steps, 1), 4)  # share of the plans' steps
+    return concat(parts), stats
 
 
 def plot(doc: dict, path: str) -> None:

@@ -12,7 +12,8 @@ import optax
 import pytest
 
 from wta_jax.env import AssignmentEnv
-from wta_jax.agents.imitation import expert_actions, expert_trajectories, imitation_loss, make_imitation
+from wta_jax.agents.imitation import (completion_labels, expert_actions, expert_trajectories, imitation_loss,
+                                     make_imitation, policy_trajectories)
 from wta_jax.model import cost_set
 from wta_jax.plan import load_policy
 from wta_jax.solvers import solve
@@ -54,6 +55,56 @@ def test_trajectories_replay_the_exact_plans(expert):
     np.testing.assert_allclose(np.asarray(traj.final_J), np.asarray(states.J), rtol=1e-6)
     fig = cost_set(data.scen, data.der, p, jnp.asarray(res.target), jnp.asarray(res.path))
     np.testing.assert_allclose(np.asarray(fig.J), res.optimum, rtol=1e-5)
+
+
+def test_completion_labels_are_best_completions_of_the_states_a_plan_reaches(expert):
+    """Along the exact plans the labels are the plans' own actions (no solve); along random legal plans, the
+    label at every step is the first decision of a best completion of the plan so far: fixing it keeps the
+    completion's optimum (checked by solving anew), and it differs from the plan's own action only where that
+    action is worse; a plan with a prefix that no completion covers is marked. The replayed trajectories carry
+    the labels, checked legal where the plan stands."""
+    from wta_jax.solvers import _numpy_scenario
+    from wta_jax.solvers.exact import solve_exact
+
+    p, data, policy, env, res, actions = expert
+    labels, ok, solves = completion_labels(data, p, res.target, res.path, env.L,
+                                           optimum=(res.target, res.path, res.optimum))
+    np.testing.assert_array_equal(labels, actions)
+    assert ok.all() and solves == 0
+    s_count, n = actions.shape
+    seen = {"steps": 0, "left": 0, "dead": 0}
+    for seed in range(4):
+        plan = solve("random", p, data, seed=seed)
+        labels, ok, solves = completion_labels(data, p, plan.target, plan.path, env.L)
+        own = expert_actions(plan.target, plan.path, env.L)
+        for s in range(s_count):
+            d = _numpy_scenario(data, s)
+            for i in range(n):
+                best = solve_exact(d, p, (plan.target[s, :i], plan.path[s, :i]))
+                if best is None:
+                    assert not ok[s]
+                    seen["dead"] += 1
+                    break
+                a = int(labels[s, i])
+                t, q = (-1, 0) if a == 0 else divmod(a - 1, env.L)
+                kept = solve_exact(d, p, (np.append(plan.target[s, :i], t), np.append(plan.path[s, :i], q)))
+                assert kept is not None and kept[2] == pytest.approx(best[2], rel=1e-6)
+                if a != own[s, i]:  # the plan's own action is worse, or ends in no feasible plan
+                    mine = solve_exact(d, p, (plan.target[s, :i + 1], plan.path[s, :i + 1]))
+                    assert mine is None or mine[2] > best[2] * (1 + 1e-6)
+                seen["steps"] += 1
+                seen["left"] += int(a != own[s, i])
+            else:
+                assert ok[s]
+        traj = policy_trajectories(env, jnp.arange(s_count), jnp.asarray(own), jnp.asarray(labels))
+        np.testing.assert_array_equal(np.asarray(traj.action), labels.T)
+        chex.assert_shape(traj.obs.action_mask, (n, s_count, 1 + env.K * env.L))
+    # The random plans leave their best completions, and some reach a state no completion covers.
+    assert seen["steps"] >= 20 and seen["left"] >= 5 and seen["dead"] >= 1, seen
+    bad = labels.copy()
+    bad[0, 0] = 1 + env.K * env.L
+    with pytest.raises(ValueError, match="labels are illegal"):
+        policy_trajectories(env, jnp.arange(s_count), jnp.asarray(own), jnp.asarray(bad))
 
 
 def test_an_illegal_expert_action_is_refused(expert):
@@ -113,3 +164,30 @@ def test_training_plans_pad_the_exact_plans_of_mixed_sets(zug_ctx, zug_set, para
         check_expert_actions(env, bad)
     with pytest.raises(ValueError, match="shape"):
         make_env_data(scen, p, expert_action=actions[:, :4])
+
+
+def test_dagger_rounds_train_on_the_policys_own_plans_with_their_labels(expert):
+    """``experiments/imitation.py --dagger-rounds``' data: the policy's guarded greedy plans replayed, labelled
+    with the best completions; a plan that is already optimal keeps its own actions as labels."""
+    import sys
+
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from experiments.imitation import own_trajectories
+    from wta_jax.plan import plan_set
+
+    p, data, policy, env, res, actions = expert
+    traj, stats = own_trajectories(policy.config, policy.params,
+                                   [("zug", p, data, res.target, res.path, res.found, res.optimum)])
+    t, q = plan_set(policy, p, data)
+    own = expert_actions(t, q, env.L)
+    s_count, n = own.shape
+    chex.assert_shape(traj.action, (n, s_count))
+    assert stats["scenarios"] == s_count and stats["dropped"] == 0
+    start = jax.vmap(env.reset_state)(jnp.arange(s_count))
+    np.testing.assert_allclose(np.asarray(traj.obs.J_now[0]), np.asarray(start.J), rtol=1e-6)
+    J = np.asarray(cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q)).J)
+    optimal = np.isclose(J, res.optimum, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(traj.action).T[optimal], own[optimal])
+    off = np.asarray(traj.action).T != own
+    assert stats["steps_off_best"] == pytest.approx(off.sum() / off.size, abs=1e-4)
+    np.testing.assert_allclose(np.asarray(traj.final_J), J, rtol=1e-5)

@@ -19,8 +19,9 @@ from wta_jax.solvers import solve
 from wta_jax.solvers.exact import TooLargeError
 
 
-def brute_force(data, p):
-    """Least J over feasible plans by enumerating every plan (reserve or any (target, path) per unit)."""
+def every_plan(data, p):
+    """``(t, q [P, N], J [S, P], env_data)``: every plan (reserve or any (target, path) per unit) and its ``J``
+    in every scenario, ``inf`` where it is infeasible."""
     scen = scenarios_from_set(data)
     env_data = make_env_data(scen, p)
     s, n, k, l = data["path_valid"].shape
@@ -28,30 +29,39 @@ def brute_force(data, p):
     plans = np.array(list(itertools.product(range(len(actions)), repeat=n)))
     t = np.array([[actions[a][0] for a in row] for row in plans])
     q = np.array([[actions[a][1] for a in row] for row in plans])
-    best = []
+    every = []
     for si in range(s):
         rep = lambda tree: jax.tree_util.tree_map(lambda x: jnp.repeat(x[si:si + 1], len(plans), 0), tree)  # noqa
         f = cost_set(rep(env_data.scen), rep(env_data.der), p, jnp.asarray(t), jnp.asarray(q))
-        J = np.where(np.asarray(f.feasible), np.asarray(f.J), np.inf)
-        best.append(J.min())
-    return np.array(best), env_data
+        every.append(np.where(np.asarray(f.feasible), np.asarray(f.J), np.inf))
+    return t, q, np.array(every), env_data
 
 
-@pytest.mark.parametrize("n_units", [3, 4])
-def test_exact_equals_brute_force(n_units):
-    rng = np.random.default_rng(n_units)
+def brute_force(data, p):
+    """Least J over feasible plans by enumerating every plan."""
+    _, _, J, env_data = every_plan(data, p)
+    return J.min(1), env_data
+
+
+def zh_scenarios(n_units, seed, count=6):
+    rng = np.random.default_rng(seed)
     scens = []
-    for _ in range(6):
+    for _ in range(count):
         sc = random_scenario_arrays(rng, n_units, 2, 3)
         sc["unit_type"][:] = rng.permutation(np.resize([0, 1, 2, 3], n_units))  # zh in every instance
         sc["target_fp"] = rng.uniform(1.0, 2.5, size=2)
         scens.append(sc)
-    data = stack(scens)
+    return stack(scens)
+
+
+@pytest.mark.parametrize("n_units", [3, 4])
+def test_exact_equals_brute_force(n_units):
+    data = zh_scenarios(n_units, n_units)
     p = Params()
     best, env_data = brute_force(data, p)
     res = solve("exact", p, env_data)
     assert np.any(np.isfinite(best))
-    for s in range(len(scens)):
+    for s in range(len(best)):
         if np.isfinite(best[s]):
             assert res.found[s]
             assert res.optimum[s] == pytest.approx(best[s], rel=1e-5, abs=1e-6)
@@ -61,6 +71,43 @@ def test_exact_equals_brute_force(n_units):
             assert bool(f.feasible[0]) and float(f.J[0]) == pytest.approx(best[s], rel=1e-5, abs=1e-6)
         else:
             assert not res.found[s]
+
+
+def test_exact_with_a_fixed_prefix_is_the_best_completion():
+    """``solve_exact(prefix=...)`` equals brute force over the plans that begin with the prefix -- for prefixes
+    of 1 and 2 units drawn among every plan (feasible completions or none), reserve prefixes included."""
+    from wta_jax.solvers import _numpy_scenario
+    from wta_jax.solvers.exact import solve_exact
+
+    data, p = zh_scenarios(4, 7), Params()
+    t, q, J, env_data = every_plan(data, p)
+    rng = np.random.default_rng(3)
+    checked = {True: 0, False: 0}  # prefixes with / without a feasible completion
+    for s in range(J.shape[0]):
+        d = _numpy_scenario(env_data, s)
+        for length in (1, 2):
+            for plan in rng.choice(len(t), 12, replace=False):
+                pt, pq = t[plan, :length], q[plan, :length]
+                if np.any((pt >= 0) & ~d["allowed"][np.arange(length), np.maximum(pt, 0), pq]):
+                    continue  # not a legal prefix
+                same = np.all(t[:, :length] == pt, 1) & np.all((q[:, :length] == pq) | (pt < 0), 1)
+                want = J[s][same].min()
+                got = solve_exact(d, p, (pt, pq))
+                checked[bool(np.isfinite(want))] += 1
+                if not np.isfinite(want):
+                    assert got is None
+                    continue
+                tt, qq, value = got
+                np.testing.assert_array_equal(tt[:length], pt)
+                np.testing.assert_array_equal(qq[:length][pt >= 0], pq[pt >= 0])
+                assert value == pytest.approx(want, rel=1e-5, abs=1e-6)
+                f = cost_set(jax.tree_util.tree_map(lambda x: x[s:s + 1], env_data.scen),
+                             jax.tree_util.tree_map(lambda x: x[s:s + 1], env_data.der), p,
+                             jnp.asarray(tt[None]), jnp.asarray(qq[None]))
+                assert bool(f.feasible[0]) and float(f.J[0]) == pytest.approx(want, rel=1e-5, abs=1e-6)
+    assert checked[True] >= 20 and checked[False] >= 1, checked
+    with pytest.raises(ValueError, match="prefix unit 1 takes target 5 path 0, which is not allowed"):
+        solve_exact(_numpy_scenario(env_data, 0), p, (np.array([-1, 5]), np.array([0, 0])))
 
 
 def test_exact_returns_no_plan_exactly_when_none_is_feasible():

@@ -15,6 +15,13 @@ network run along each trajectory (:func:`~wta_jax.agents.networks.sequence_pass
 the families. Optimal plans are not unique, so the cross-entropy stays well above 0 even when the policy's
 greedy plans are optimal.
 
+**The policy's own states (DAgger, Ross et al. 2011).** Cloning shows the policy only states on optimal
+plans; once its greedy plan leaves one, it is in states it never learned from, and its errors compound.
+:func:`completion_labels` labels the states the policy itself reaches: at each step of its plan, the action the
+best completion of the plan so far takes (:func:`wta_jax.solvers.exact.solve_exact` with the prefix fixed).
+:func:`policy_trajectories` replays the policy's plans with those labels; trained on beside the expert's
+trajectories (each a family of :func:`make_imitation`), the policy learns to recover from its own mistakes.
+
 Example:
     >>> actions = expert_actions(target, path, env.L)                     # doctest: +SKIP
     >>> traj = expert_trajectories(env, jnp.arange(S), actions)           # doctest: +SKIP
@@ -54,6 +61,66 @@ def expert_actions(target: np.ndarray, path: np.ndarray, num_paths: int) -> np.n
     return np.where(target >= 0, 1 + target * num_paths + path, 0).astype(np.int32)
 
 
+def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_paths: int,
+                      optimum: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, progress=None,
+                      rtol: float = 1e-6
+                      ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The expert's action at every state of the plans ``target, path [S, N]`` (unit ``i`` decided at step ``i``):
+    ``(labels [S, N], ok [S], solves)``.
+
+    ``labels[s, i]`` is the plan's own action where that action still allows a best completion of the plan's
+    first ``i`` decisions (within ``rtol`` of its ``J``: optimal plans are often not unique, and a label that
+    swaps one optimal action for another would only teach noise), else the action (as :func:`expert_actions`)
+    of unit ``i`` in a best completion. ``ok[s]`` is False where the plan reaches a state that no feasible
+    completion follows (the labels from there on are the plan's own: use ``ok`` to drop such rows).
+    ``optimum``: the scenarios' known optimal plans and their ``J``, ``(target, path [S, N], J [S])`` (a best
+    completion of the empty prefix), saving one solve each. The solver runs once per step where the plan's action differs from its
+    current best completion's (the best completion with that action fixed serves the next step too).
+    ``progress``: optional callable ``progress(done, total)``.
+    """
+    from wta_jax.solvers import _numpy_scenario
+    from wta_jax.solvers.exact import solve_exact
+
+    target, path = np.asarray(target), np.asarray(path)
+    own = expert_actions(target, path, num_paths)
+    labels, ok, solves = own.copy(), np.ones(len(target), bool), 0
+    for s in range(len(target)):
+        d = _numpy_scenario(env_data, s)
+        if optimum is None:
+            best = solve_exact(d, p)
+            solves += 1
+        else:
+            best = (optimum[0][s], optimum[1][s], float(optimum[2][s]))
+        for i in range(target.shape[1]):
+            if best is None:
+                ok[s] = False
+                break
+            expert = expert_actions(best[0][i:i + 1], best[1][i:i + 1], num_paths)[0]
+            if expert == own[s, i]:
+                continue
+            labels[s, i] = expert
+            nxt = solve_exact(d, p, (target[s, :i + 1], path[s, :i + 1]))  # the plan's own action fixed
+            solves += 1
+            if nxt is not None and nxt[2] <= best[2] + rtol * abs(best[2]):
+                labels[s, i] = own[s, i]  # a tie: the plan's action is as good
+            best = nxt
+        if progress is not None:
+            progress(s + 1, len(target))
+    return labels, ok, solves
+
+
+def policy_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Array, labels: chex.Array
+                        ) -> Trajectories:
+    """The policy's own plans ``actions [S, N]`` replayed in scenarios ``index [S]``, each step labelled with
+    the expert's action there (``labels [S, N]``, :func:`completion_labels`); ``final_J`` is the policy's plan's,
+    so the critic learns the policy's own return to go. Raises ``ValueError`` where an action or a label is
+    illegal in the state it belongs to."""
+    own = _checked_replay(jax.jit(lambda i, a: replay_plans(env, i, a)), index, actions)
+    traj = own._replace(action=jnp.asarray(labels, jnp.int32).T)
+    _check_legal(traj.obs.action_mask, traj.action, "labels")
+    return traj
+
+
 def replay_plans(env: AssignmentEnv, index: chex.Array, actions: chex.Array) -> Trajectories:
     """The trajectories of ``actions [S, N]`` replayed in scenarios ``index [S]`` (pure, jittable; unchecked:
     see :func:`expert_trajectories`)."""
@@ -90,15 +157,19 @@ def expert_trajectories(env: AssignmentEnv, index: chex.Array, actions: chex.Arr
 def _checked_replay(replay: Callable, index, actions) -> Trajectories:
     """``replay(index, actions)``, raising ``ValueError`` where an action is out of range or illegal."""
     traj = replay(jnp.asarray(index), jnp.asarray(actions))
-    obs, action = traj.obs, traj.action
-    n_actions = obs.action_mask.shape[-1]
+    _check_legal(traj.obs.action_mask, traj.action, "expert actions")
+    return traj
+
+
+def _check_legal(action_mask: chex.Array, action: chex.Array, what: str) -> None:
+    """Raise ``ValueError`` unless every ``action [N, S]`` is in range and legal under ``action_mask [N, S, A]``."""
+    n_actions = action_mask.shape[-1]
     in_range = (action >= 0) & (action < n_actions)
-    legal = in_range & jnp.take_along_axis(obs.action_mask, jnp.clip(action, 0, n_actions - 1)[..., None], -1)[..., 0]
+    legal = in_range & jnp.take_along_axis(action_mask, jnp.clip(action, 0, n_actions - 1)[..., None], -1)[..., 0]
     if not bool(legal.all()):
         n_bad = int((~legal).sum())
-        raise ValueError(f"{n_bad} expert actions are illegal in the environment where they are taken; the plans "
+        raise ValueError(f"{n_bad} {what} are illegal in the environment where they are taken; the plans "
                          f"do not belong to these scenarios")
-    return traj
 
 
 def check_expert_actions(env: AssignmentEnv, expert_action: np.ndarray, chunk: int = 1024) -> None:

@@ -56,11 +56,17 @@ def _pareto(c: np.ndarray, web: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.asarray(keep, np.int64)
 
 
-def solve_exact(d: dict, p: Params) -> tuple[np.ndarray, np.ndarray, float] | None:
+def solve_exact(d: dict, p: Params, prefix: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """One scenario's optimum. ``d``: numpy arrays of one scenario's :class:`Derived` plus ``unit_type``,
     ``target_fp``, ``unit_mask``, ``target_mask``.
 
-    Returns ``(target [N], path [N], J*)`` or ``None`` when no plan is feasible.
+    ``prefix = (target [t], path [t])``: the decisions of the first ``t`` units, fixed (target -1: reserve);
+    then the optimum among the plans that begin with them -- the best completion of a partial plan, which is
+    what an expert would do from a state a policy reached (:func:`wta_jax.agents.imitation.completion_labels`).
+    Each fixed unit keeps only its own (target, path) and must end in its group; a fixed reserve unit joins none.
+
+    Returns ``(target [N], path [N], J*)`` or ``None`` when no plan (with that prefix) is feasible.
 
     Raises:
         TooLargeError: more than ``MAX_UNITS`` real units.
@@ -74,6 +80,19 @@ def solve_exact(d: dict, p: Params) -> tuple[np.ndarray, np.ndarray, float] | No
         raise TooLargeError(f"exact handles at most {MAX_UNITS} units (3^N subset pairs); this scenario has {n}. "
                             f"Use --method local for larger instances")
     n_all = len(umask)
+    allowed_all = np.array(d["allowed"], bool)  # [N, K, L], narrowed below for a fixed prefix
+    must = 0  # bit set of the (real) units the prefix assigns: the final set holds them all
+    if prefix is not None:
+        fixed_t, fixed_q = (np.asarray(x, np.int64) for x in prefix)
+        for u, (j, q) in enumerate(zip(fixed_t, fixed_q)):
+            if j >= 0 and not (j < len(tmask) and 0 <= q < allowed_all.shape[-1] and umask[u] and tmask[j]
+                               and allowed_all[u, j, q]):
+                raise ValueError(f"prefix unit {u} takes target {j} path {q}, which is not allowed")
+            keep = np.zeros_like(allowed_all[u])
+            if j >= 0:
+                keep[j, q] = True
+                must |= 1 << int(np.searchsorted(units, u))
+            allowed_all[u] = keep
     if k == 0:
         return np.full(n_all, -1, np.int32), np.zeros(n_all, np.int32), 0.0
     b1, b2, b3, b4 = p.beta
@@ -92,7 +111,7 @@ def solve_exact(d: dict, p: Params) -> tuple[np.ndarray, np.ndarray, float] | No
         c = np.asarray(d["c"], np.float64)[units, j]  # [n, L]
         web = np.asarray(d["web"], np.float64)[units, j]
         w = b2 * np.asarray(d["m"], np.float64)[units, j] / M0 + b4 * np.asarray(d["de"], np.float64)[units, j] / De0
-        allowed = np.asarray(d["allowed"], bool)[units, j]
+        allowed = allowed_all[units, j]
         opts = []
         for i in range(n):
             q = np.flatnonzero(allowed[i])
@@ -148,7 +167,7 @@ def solve_exact(d: dict, p: Params) -> tuple[np.ndarray, np.ndarray, float] | No
         bt[s_sorted[first]] = t_idx[order][first]
         back.append(bt)
         f = nf
-    s_best = int(np.argmin(f))
+    s_best = int(np.argmin(np.where((full & must) == must, f, np.inf)))
     if not np.isfinite(f[s_best]):
         return None
     target = np.full(n_all, -1, np.int32)
