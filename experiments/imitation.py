@@ -245,9 +245,11 @@ def plot(doc: dict, path: str) -> None:
     rounds = doc["config"].get("dagger_rounds", 0)
     for r in range(rounds):  # a DAgger round begins: the policy's own plans labelled, added to the data
         ax.axvline(r * doc["config"]["steps"], color="grey", lw=0.8, ls=":")
-    ax.set_xlabel("imitation steps (0: the initial policy)" + ("; dotted: a DAgger round's labelling" if rounds else ""))
+    ax.set_xlabel("imitation steps (0: the initial policy)"
+                  + ("; dotted: a DAgger round's labelling" if rounds else ""))
     ax.set_ylabel("validation greedy gap (%)")
-    ax.set_title(f"DAgger, {rounds} rounds, from the initial policy" if rounds else "Cloning exact plans from the RL policy")
+    ax.set_title(f"DAgger, {rounds} rounds, from the initial policy" if rounds
+                 else "Cloning exact plans from the RL policy")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()

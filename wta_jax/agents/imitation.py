@@ -74,8 +74,9 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
     of unit ``i`` in a best completion. ``ok[s]`` is False where the plan reaches a state that no feasible
     completion follows (the labels from there on are the plan's own: use ``ok`` to drop such rows).
     ``optimum``: the scenarios' known optimal plans and their ``J``, ``(target, path [S, N], J [S])`` (a best
-    completion of the empty prefix), saving one solve each. The solver runs once per step where the plan's action differs from its
-    current best completion's (the best completion with that action fixed serves the next step too).
+    completion of the empty prefix), saving one solve each. The solver runs once per step where the plan's
+    action differs from its current best completion's (the best completion with that action fixed serves the
+    next step too).
     ``progress``: optional callable ``progress(done, total)``.
     """
     from wta_jax.solvers import _numpy_scenario
