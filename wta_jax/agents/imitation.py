@@ -71,8 +71,9 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
     ``labels[s, i]`` is the plan's own action where that action still allows a best completion of the plan's
     first ``i`` decisions (within ``rtol`` of its ``J``: optimal plans are often not unique, and a label that
     swaps one optimal action for another would only teach noise), else the action (as :func:`expert_actions`)
-    of unit ``i`` in a best completion. ``ok[s]`` is False where the plan reaches a state that no feasible
-    completion follows (the labels from there on are the plan's own: use ``ok`` to drop such rows).
+    of unit ``i`` in a best completion. ``ok[s]`` is False where the plan decides in a state that no feasible
+    completion follows (the labels from there on are the plan's own: use ``ok`` to drop such rows); a plan
+    whose last action alone makes it infeasible keeps ``ok`` (every state it decides in has its label).
     ``optimum``: the scenarios' known optimal plans and their ``J``, ``(target, path [S, N], J [S])`` (a best
     completion of the empty prefix), saving one solve each. The solver runs once per step where the plan's
     action differs from its current best completion's (the best completion with that action fixed serves the
