@@ -201,22 +201,13 @@ def own_trajectories(cfg, params, family_sets):
     from wta_jax.agents.imitation import completion_labels, expert_actions, policy_trajectories
     from wta_jax.plan import Policy, plan_set
 
-    parts, steps, t0 = [], 0, time.perf_counter()
+    parts, steps = [], 0
     stats = {"scenarios": 0, "steps_off_best": 0.0, "solves": 0, "dropped": 0}
     for name, p, data, target, path, found, j_opt in family_sets:
         env = cfg.policy_env(p, data)
         t, q = plan_set(Policy(cfg, params), p, data)
-        last = [0.0]
-
-        def progress(done, count, name=name):
-            if time.perf_counter() - last[0] > 30 or done == count:
-                last[0] = time.perf_counter()
-                rate = done / (last[0] - t0)
-                print(f"  labelling {name}: {done}/{count} | {rate:.1f} scenarios/s | ETA "
-                      f"{(count - done) / rate / 60:.1f} min", flush=True)
-
         labels, ok, solves = completion_labels(data, p, t, q, env.L, optimum=(target, path, j_opt),
-                                               progress=progress)
+                                               progress=f"labelling {name}")
         keep = np.flatnonzero(ok & found)  # (rows with no exact plan: the optimum passed there is not one)
         actions = expert_actions(t, q, env.L)
         parts.append(policy_trajectories(env, jnp.asarray(keep), jnp.asarray(actions[keep]),
@@ -227,7 +218,6 @@ def own_trajectories(cfg, params, family_sets):
         stats["steps_off_best"] += float(np.sum((labels[keep] != actions[keep]) & real))
         stats["solves"] += solves
         stats["dropped"] += int(len(t) - keep.size)
-        t0 = time.perf_counter()
     stats["steps_off_best"] = round(stats["steps_off_best"] / max(steps, 1), 4)  # share of the plans' steps
     return concat(parts), stats
 

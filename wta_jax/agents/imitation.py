@@ -62,8 +62,8 @@ def expert_actions(target: np.ndarray, path: np.ndarray, num_paths: int) -> np.n
 
 
 def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_paths: int,
-                      optimum: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, progress=None,
-                      rtol: float = 1e-6
+                      optimum: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                      progress: str | None = None, rtol: float = 1e-6
                       ) -> tuple[np.ndarray, np.ndarray, int]:
     """The expert's action at every state of the plans ``target, path [S, N]`` (unit ``i`` decided at step ``i``):
     ``(labels [S, N], ok [S], solves)``.
@@ -78,14 +78,16 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
     completion of the empty prefix), saving one solve each. The solver runs once per step where the plan's
     action differs from its current best completion's (the best completion with that action fixed serves the
     next step too).
-    ``progress``: optional callable ``progress(done, total)``.
+    ``progress``: a label for a progress line on stderr (as :func:`wta_jax.solvers.solve`'s), or None.
     """
+    from preprocessing.progress import Progress
     from wta_jax.solvers import _numpy_scenario
     from wta_jax.solvers.exact import solve_exact
 
     target, path = np.asarray(target), np.asarray(path)
     own = expert_actions(target, path, num_paths)
     labels, ok, solves = own.copy(), np.ones(len(target), bool), 0
+    bar = Progress(len(target), progress, unit="scen") if progress else None
     for s in range(len(target)):
         d = _numpy_scenario(env_data, s)
         if optimum is None:
@@ -106,8 +108,8 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
             if nxt is not None and nxt[2] <= best[2] + rtol * abs(best[2]):
                 labels[s, i] = own[s, i]  # a tie: the plan's action is as good
             best = nxt
-        if progress is not None:
-            progress(s + 1, len(target))
+        if bar is not None:
+            bar.update()
     return labels, ok, solves
 
 
