@@ -88,24 +88,27 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
     own = expert_actions(target, path, num_paths)
     labels, ok, solves = own.copy(), np.ones(len(target), bool), 0
     bar = Progress(len(target), progress, unit="scen") if progress else None
+
+    def encoded(plan):  # a solver's (target, path, J) as (actions [N], J); None stays None
+        return None if plan is None else (expert_actions(plan[0], plan[1], num_paths), float(plan[2]))
+
     for s in range(len(target)):
         d = _numpy_scenario(env_data, s)
         if optimum is None:
-            best = solve_exact(d, p)
+            best = encoded(solve_exact(d, p))
             solves += 1
         else:
-            best = (optimum[0][s], optimum[1][s], float(optimum[2][s]))
+            best = encoded((optimum[0][s], optimum[1][s], optimum[2][s]))
         for i in range(target.shape[1]):
             if best is None:
                 ok[s] = False
                 break
-            expert = expert_actions(best[0][i:i + 1], best[1][i:i + 1], num_paths)[0]
-            if expert == own[s, i]:
+            if best[0][i] == own[s, i]:
                 continue
-            labels[s, i] = expert
-            nxt = solve_exact(d, p, (target[s, :i + 1], path[s, :i + 1]))  # the plan's own action fixed
+            labels[s, i] = best[0][i]
+            nxt = encoded(solve_exact(d, p, (target[s, :i + 1], path[s, :i + 1])))  # the plan's own action fixed
             solves += 1
-            if nxt is not None and nxt[2] <= best[2] + rtol * abs(best[2]):
+            if nxt is not None and nxt[1] <= best[1] + rtol * abs(best[1]):
                 labels[s, i] = own[s, i]  # a tie: the plan's action is as good
             best = nxt
         if bar is not None:
