@@ -37,6 +37,7 @@ from evaluate_policy import held_out_set, load, make_set  # noqa: E402
 TRAIN_SET = os.path.join(HERE, "results", "sets", "train_s1_1000_0.npz")
 # Ablations, trained and scored like the algorithms: name -> (algo, extra `wta train` options).
 VARIANTS = {"crossq-nobrn": ("crossq", ["--critic-norm", "none"]),
+            "crossq-polyak": ("crossq", ["--target-tau", "0.005"]),  # bootstraps from Polyak-averaged critics
             "crossq-separate": ("crossq", ["--critic-norm", "separate", "--no-norm-weights", "--norm-terminal"]),
             "crossq-terminal": ("crossq", ["--norm-terminal"])}  # terminal next states in the statistics
 
@@ -47,28 +48,48 @@ def run_folder(name: str, env_steps: int, seed: int) -> str:
 
 CURVE_WINDOW = 14_336  # env steps each plotted point averages over: one GSPPO update (512 environments x 28 steps)
 CURVE_COLUMNS = ("update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward")
+CRITIC_COLUMNS = ("critic_loss", "change_critic")  # kept too where the run has them (SAC, CrossQ): its shocks
+SHOCK_FACTOR, SHOCK_WINDOW = 30.0, 20  # a critic shock: a loss over 30 times the median of the 20 updates before
 
 
 def keep_curve(out: str) -> None:
-    """Write ``<out>/curve.csv`` (``CURVE_COLUMNS`` of every update) from the run's ``metrics.csv``, once."""
+    """Write ``<out>/curve.csv`` from the run's ``metrics.csv``: ``CURVE_COLUMNS`` of every update, and the
+    ``CRITIC_COLUMNS`` it has. Once: an existing curve is rewritten only to add critic columns it lacks."""
     from wta_jax.io import atomic_write_text
 
     src, dst = os.path.join(out, "metrics.csv"), os.path.join(out, "curve.csv")
-    if os.path.exists(dst) or not os.path.exists(src):
+    if not os.path.exists(src):
         return
     with open(src, encoding="utf-8", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    lines = [",".join(CURVE_COLUMNS)] + [",".join(r[c] for c in CURVE_COLUMNS) for r in rows]
+    columns = CURVE_COLUMNS + tuple(c for c in CRITIC_COLUMNS if rows and c in rows[0])
+    if os.path.exists(dst):
+        with open(dst, encoding="utf-8") as fh:
+            if set(columns) <= set(fh.readline().strip().split(",")):
+                return
+    lines = [",".join(columns)] + [",".join(r[c] for c in columns) for r in rows]
     atomic_write_text(dst, "\n".join(lines) + "\n")
 
 
 def read_curve(out: str) -> dict[str, np.ndarray] | None:
-    """The columns of ``<out>/curve.csv`` (None when the run has none)."""
+    """The columns of ``<out>/curve.csv`` by name (None when the run has none)."""
     path = os.path.join(out, "curve.csv")
     if not os.path.exists(path):
         return None
+    with open(path, encoding="utf-8") as fh:
+        names = fh.readline().strip().split(",")
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {c: table[:, i] for i, c in enumerate(CURVE_COLUMNS)}
+    return {c: table[:, i] for i, c in enumerate(names)}
+
+
+def critic_shocks(curve: dict[str, np.ndarray]) -> list[int] | None:
+    """The updates whose critic loss is over ``SHOCK_FACTOR`` times the median of the ``SHOCK_WINDOW`` updates
+    before (None for a run without a critic loss in its curve)."""
+    if "critic_loss" not in curve:
+        return None
+    loss = curve["critic_loss"]
+    return [int(curve["update"][i]) for i in range(SHOCK_WINDOW, len(loss))
+            if loss[i] > SHOCK_FACTOR * np.median(loss[i - SHOCK_WINDOW:i])]
 
 
 def draw_curves(runs: dict, out: str, title: str) -> bool:
@@ -180,8 +201,10 @@ def main(argv=None):
     for (algo, s), out in runs.items():
         with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
             summary = json.load(fh)["summary"]
+        curve = read_curve(out)
         results["runs"][f"{algo} seed {s}"] = {"folder": os.path.relpath(out, ROOT), "seconds": summary["seconds"],
-                                               "env_steps": summary["env_steps"], "updates": summary["updates"]}
+                                               "env_steps": summary["env_steps"], "updates": summary["updates"],
+                                               "critic_shocks": critic_shocks(curve) if curve else None}
     policies = {"gsppo (default run, 4.3M steps)": os.path.join(ROOT, "checkpoints", "default", "params.msgpack")}
     for (algo, s), out in runs.items():
         policies[f"{algo} seed {s}"] = os.path.join(out, "params.msgpack")
@@ -241,9 +264,13 @@ def main(argv=None):
         h, z = results["sets"]["helsinki"][label], results["sets"]["zug"][label]
         lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "
                      f"{100 * z['mean_gap']:.2f} % |")
-    lines += ["", "| run | updates | env steps per seed | wall time |", "| --- | --- | --- | --- |"]
+    lines += ["", f"Critic shocks: the updates whose critic loss is over {SHOCK_FACTOR:.0f} times the median of the "
+              f"{SHOCK_WINDOW} updates before (runs with a critic loss in their curve.csv).", "",
+              "| run | updates | env steps per seed | wall time | critic shocks |", "| --- | --- | --- | --- | --- |"]
     for run, r in results["runs"].items():
-        lines.append(f"| {run} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min |")
+        shocks = r["critic_shocks"]
+        said = "-" if shocks is None else f"{len(shocks)}" + (f" ({', '.join(map(str, shocks))})" if shocks else "")
+        lines.append(f"| {run} | {r['updates']} | {r['env_steps']:,} | {r['seconds'] / 60:.1f} min | {said} |")
     png = os.path.join(HERE, "results", f"{args.name}_curves.png")
     title = (f"{args.env_steps:,} env steps per seed; mean over seeds, their range shaded; running mean over "
              f"{CURVE_WINDOW:,} env steps")

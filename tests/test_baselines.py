@@ -329,6 +329,33 @@ def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
     assert not np.allclose(np.asarray(q_j[:3]), np.asarray(q_3))  # counted, the junk state moves them
 
 
+def test_crossq_polyak_target_ablation_at_tau_one_is_crossq(small):
+    """The ``target_tau`` ablation: at tau 1 the Polyak copies are the critics of the step before, the very
+    weights CrossQ bootstraps from, so the run is CrossQ's (to float rounding); at tau 0.1 the bootstrap lags
+    and the critics train differently."""
+    p, data = small
+
+    def run(tau):
+        cfg = tiny("crossq", updates=4, target_tau=tau, diagnostics=False)
+        trainer = Trainer(cfg, p, data, chunk=4)
+        start = trainer.init()
+        runner, _ = trainer.run_chunk(start)
+        moved = jax.tree_util.tree_map(lambda x, y: bool(jnp.any(x != y)), runner.critic["params"],
+                                       start.critic["params"])
+        assert all(jax.tree_util.tree_leaves(moved))  # gradient steps were taken
+        return runner
+
+    crossq, same, lagged = run(0.0), run(1.0), run(0.1)
+    assert crossq.critic_target is None
+    chex.assert_trees_all_close(same.critic["params"], crossq.critic["params"], rtol=1e-4, atol=1e-5)
+    chex.assert_trees_all_close(same.critic_target, same.critic["params"])  # tau 1: the copy is the critic
+    gap = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree_util.tree_leaves(lagged.critic["params"]),
+                                                          jax.tree_util.tree_leaves(crossq.critic["params"])))
+    assert gap > 1e-3, gap
+    with pytest.raises(ValueError, match="target_tau"):
+        tiny("crossq", target_tau=1.5)
+
+
 # --------------------------------------------------------------------------------------------- replay
 def _items(actions):
     ex = example_transition(2)

@@ -270,19 +270,34 @@ def test_baseline_runs_keep_their_learning_curves(tmp_path):
         out.mkdir()
         with open(out / "metrics.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["seed", "update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward", "alpha"])
+            critic = ["critic_loss", "change_critic"] if algo == "sac" else []
+            w.writerow(["seed", "update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward", "alpha",
+                        *critic])
             for u in range(1, 41):
-                w.writerow([0, u, u * per_update, 1.0 + 1.0 / u, 0.9, -1.0 / u - seed, 0.01])
+                # SAC's critic loss: 1 + u % 3 (median 2), with shocks at updates 25 (61 > 30 x 2) and 32 (59: not)
+                loss = {25: 61.0, 32: 59.0}.get(u, 1.0 + u % 3)
+                w.writerow([0, u, u * per_update, 1.0 + 1.0 / u, 0.9, -1.0 / u - seed, 0.01,
+                            *([loss, 0.3] if critic else [])])
         runs[algo, seed] = str(out)
         assert bl.read_curve(str(out)) is None
         bl.keep_curve(str(out))
     curve = bl.read_curve(runs["sac", 1])
-    assert sorted(curve) == sorted(bl.CURVE_COLUMNS)
+    assert sorted(curve) == sorted(bl.CURVE_COLUMNS + bl.CRITIC_COLUMNS)
+    assert sorted(bl.read_curve(runs["gsppo", 0])) == sorted(bl.CURVE_COLUMNS)
     np.testing.assert_array_equal(curve["update"], np.arange(1, 41))
     np.testing.assert_allclose(curve["normalised_reward"], -1.0 / np.arange(1, 41) - 1, rtol=1e-6)
+    assert bl.critic_shocks(curve) == [25] and bl.critic_shocks(bl.read_curve(runs["gsppo", 0])) is None
+    metrics = (tmp_path / "sac1" / "metrics.csv").read_text()
     (tmp_path / "sac1" / "metrics.csv").write_text("seed,update\n")  # an existing curve is not rewritten
     bl.keep_curve(runs["sac", 1])
     np.testing.assert_array_equal(bl.read_curve(runs["sac", 1])["update"], np.arange(1, 41))
+    # ... unless it lacks the critic columns its metrics.csv has (a curve kept before they were)
+    (tmp_path / "sac1" / "metrics.csv").write_text(metrics)
+    old = bl.CURVE_COLUMNS
+    (tmp_path / "sac1" / "curve.csv").write_text(",".join(old) + "\n" + "\n".join(
+        ",".join(["1"] * len(old)) for _ in range(3)) + "\n")
+    bl.keep_curve(runs["sac", 1])
+    assert bl.critic_shocks(bl.read_curve(runs["sac", 1])) == [25]
     assert bl.draw_curves(runs, str(tmp_path / "c.png"), "t") and (tmp_path / "c.png").stat().st_size > 0
     assert not bl.draw_curves({("ppo", 0): str(tmp_path / "none")}, str(tmp_path / "d.png"), "t")
     assert not (tmp_path / "d.png").exists()

@@ -35,6 +35,11 @@ after a hundred-odd updates (in 300-update runs the training ``J`` fell below 2.
 steps); left out, the same critic trains as smoothly as one without normalisation (``J`` 1.31, critic loss
 0.007 over the last 10 of 300 updates): ``experiments/results/crossq_design_300.md``. In the authors' tasks
 a terminal observation is a real state of the system, one the critic also meets as a current state.
+
+An ablation, not CrossQ: ``target_tau > 0`` bootstraps from Polyak-averaged copies of the critics' weights
+(SAC's ``Qbar <- (1 - tau) Qbar + tau Q``), passed through the same joint batch with the same statistics, so
+that the one thing changed is whether the bootstrap moves with every critic step (``target_tau = 1`` is CrossQ
+itself). It asks whether the missing target network lets one minibatch shock the critics.
 """
 from __future__ import annotations
 
@@ -65,6 +70,7 @@ CURVES = ("mean_final_J", "feasible_share", "alpha", "entropy")
 class RunnerState:
     params: Any  # the actor (exported)
     critic: Any  # twin critics' params and batch statistics, leading axis 2
+    critic_target: Any  # Polyak-averaged copies of the critics' params (the target_tau ablation), else None
     log_alpha: chex.Array
     actor_opt: Any
     critic_opt: Any
@@ -93,7 +99,9 @@ def make_parts(cfg, params_model: Params):
         env = cfg.policy_env(params_model, data)
         key, params, critics, log_alpha = init_soft(cfg, actor, critic, key, env)
         critics = {"params": critics["params"], "batch_stats": critics.get("batch_stats", {})}
-        return RunnerState(params=params, critic=critics, log_alpha=log_alpha, actor_opt=tx_actor.init(params),
+        target = critics["params"] if cfg.target_tau > 0 else None
+        return RunnerState(params=params, critic=critics, critic_target=target, log_alpha=log_alpha,
+                           actor_opt=tx_actor.init(params),
                            critic_opt=tx_critic.init(critics["params"]), alpha_opt=tx_alpha.init(log_alpha),
                            buffer=strong(buffer.init(example_transition(env.N))), key=key,
                            update=jnp.zeros((), jnp.int32))
@@ -136,10 +144,13 @@ def make_parts(cfg, params_model: Params):
             if cfg.norm_weights:  # the statistics of (s, a) and (s', a' ~ pi), as in CrossQ
                 w_both = jnp.concatenate([jax.nn.one_hot(batch.action, obs.action_mask.shape[-1]),
                                           jnp.exp(logp_next)], 0)
+            q_lagged = None
+            if cfg.target_tau > 0:  # the ablation: the same joint pass, with the Polyak-averaged weights
+                q_lagged = q_train(r.critic_target, r.critic["batch_stats"], both, w_both, rows=rows)[0][:, b:]
 
             def critic_loss(params):
                 q, new_stats = q_train(params, r.critic["batch_stats"], both, w_both, rows=rows)  # [2, 2B, A]
-                q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:])
+                q_now, q_next = q[:, :b], jax.lax.stop_gradient(q[:, b:] if q_lagged is None else q_lagged)
                 v_next = next_soft_value(cfg, q_next.min(0), logp_next, obs_next, alpha)
                 y = jax.lax.stop_gradient(soft_target(batch.reward, batch.discount, batch.terminal, v_next))
                 q_a = jnp.take_along_axis(q_now, batch.action[None, :, None], 2)[..., 0]
@@ -149,6 +160,9 @@ def make_parts(cfg, params_model: Params):
                 r.critic["params"])
             c_upd, critic_opt = tx_critic.update(c_grads, r.critic_opt, r.critic["params"])
             critics = {"params": optax.apply_updates(r.critic["params"], c_upd), "batch_stats": new_stats}
+            target = None
+            if cfg.target_tau > 0:
+                target = optax.incremental_update(critics["params"], r.critic_target, cfg.target_tau)
             # The policy and temperature, every policy_delay critic steps, on the updated critics normalised by
             # this minibatch's statistics (the running ones are left as they are; see the module docstring).
             if cfg.actor_stats == "running":
@@ -166,8 +180,8 @@ def make_parts(cfg, params_model: Params):
             delayed = gate(policy_step, stepped,
                            (r.params, r.actor_opt, r.log_alpha, r.alpha_opt))
             params, actor_opt, log_alpha, alpha_opt = delayed
-            new = r.replace(params=params, critic=critics, critic_opt=critic_opt, actor_opt=actor_opt,
-                            log_alpha=log_alpha, alpha_opt=alpha_opt)
+            new = r.replace(params=params, critic=critics, critic_target=target, critic_opt=critic_opt,
+                            actor_opt=actor_opt, log_alpha=log_alpha, alpha_opt=alpha_opt)
             return gate(learn, new, r), ((c_loss, a_loss, alpha, entropy.mean(), h_bar.mean(), q_mean), a_norm)
 
         # The policy and temperature step on every policy_delay-th critic step, counted across updates.

@@ -286,8 +286,16 @@ class CrossQConfig(SoftConfig):
     actor_stats: str = _f("batch", "statistics the policy step reads the critics with: 'batch' (the minibatch's "
                                    "own), 'joint' (the joint batch of current and next observations) or "
                                    "'running' (inference mode)", ["batch", "joint", "running"])
+    target_tau: float = _f(0.0, "an ablation, not CrossQ: 0 bootstraps from the critics being trained (CrossQ's "
+                                "way); above 0, from Polyak-averaged copies of them (this step), passed through "
+                                "the same joint batch")
 
     ALGOS = ("crossq",)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 <= self.target_tau <= 1.0:
+            raise ValueError(f"target_tau must be in [0, 1], not {self.target_tau}")
 
 
 CONFIGS = (TrainConfig, RainbowConfig, SACConfig, CrossQConfig)
