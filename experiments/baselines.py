@@ -8,11 +8,12 @@ Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be 
 an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``, whose
 ``params.msgpack`` and ``config.json`` are committed (so a study spread over sessions keeps its finished runs,
 and a run with them is never retrained; see checkpoints/README.md), beside ``curve.csv``, the learning curve
-cut from ``metrics.csv`` (whose diagnostics are too large to keep); ``--algos``
-also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
+cut from ``metrics.csv`` (whose diagnostics are too large to keep), with the critic loss and the critics'
+weight change where the run has them; ``--algos`` also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
 default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
 with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
-policy, AGA and the myopic greedy heuristic; and ``<name>_curves.png``, each algorithm's learning curve (mean
+policy, AGA and the myopic greedy heuristic; per run its critic shocks (updates whose critic loss is over
+30 times the median of the 20 before); and ``<name>_curves.png``, each algorithm's learning curve (mean
 over its seeds, their range shaded) from the runs' ``curve.csv``.
 """
 from __future__ import annotations
