@@ -217,7 +217,12 @@ def test_resume_equals_uninterrupted(small, tmp_path):
     recorded = json.load(open(os.path.join(b, "config.json")))
     del recorded["train_config"]["layer_norm"]
     json.dump(recorded, open(os.path.join(b, "config.json"), "w"))
+    interrupted = recorded["elapsed"]  # the wall time up to the checkpoint, kept for the resumed total
+    assert interrupted["update"] == CHUNK and interrupted["seconds"] > 0
     train_run(cfg, p, data, b, resume=True, **run)
+    resumed = json.load(open(os.path.join(b, "config.json")))
+    assert resumed["resumed_at"] == [CHUNK] and "seconds_before_resume_unknown" not in resumed
+    assert resumed["summary"]["seconds"] > interrupted["seconds"]  # both calls' time, not the last one's
     pa, pb = load_policy(os.path.join(a, "params.msgpack")), load_policy(os.path.join(b, "params.msgpack"))
     chex.assert_trees_all_equal(pa.params, pb.params)
     with open(os.path.join(a, "metrics.csv")) as fa, open(os.path.join(b, "metrics.csv")) as fb:

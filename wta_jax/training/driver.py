@@ -231,6 +231,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     config_path = os.path.join(out, "config.json")
     rows: list[dict] = []
     done_updates = 0
+    before = 0.0  # wall seconds of the calls before a resume, up to the checkpoint it resumes from
     if resume:  # what can refuse a resume, before anything is compiled or written
         step = latest_checkpoint(ckpt)
         if step is None:
@@ -253,6 +254,12 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         runner = restore_checkpoint(ckpt, step, runner)
         done_updates = step
         rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
+        elapsed = old.get("elapsed", {})
+        if elapsed.get("update") == step:
+            before = elapsed["seconds"]
+        else:  # a run checkpointed before config.json kept its wall time: say what the total leaves out
+            meta["seconds_before_resume_unknown"] = old.get("seconds_before_resume_unknown", []) + [step]
+        meta["resumed_at"] = old.get("resumed_at", []) + [step]
         print(f"resumed {out} at update {step}", file=stream)
     atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
     steps_per_update = cfg.env_steps_per_update(n_units) * seeds
@@ -274,6 +281,9 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         rows.extend(new)
         save_checkpoint(ckpt, done_updates, runner)
         _write_csv(os.path.join(out, "metrics.csv"), rows, columns)
+        # The wall time up to this checkpoint, so that a resumed run's total counts every call's.
+        meta["elapsed"] = {"update": done_updates, "seconds": before + time.perf_counter() - t_start}
+        atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
         last = [r for r in new if r["update"] == done_updates]
         rate = steps_per_update * trainer.chunk / dt
         left = (cfg.updates - done_updates) / trainer.chunk * dt
@@ -305,7 +315,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         if s == best:
             export_policy(os.path.join(out, "params.msgpack"), cfg, params_s, extra)
     summary = {"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update // seeds),
-               "seconds": time.perf_counter() - t_start, "first_chunk_seconds": t_compile, "best_seed": best,
+               "seconds": before + time.perf_counter() - t_start, "first_chunk_seconds": t_compile, "best_seed": best,
                "final_J_last_tenth": score}
     meta["summary"] = summary
     atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
