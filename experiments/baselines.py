@@ -8,8 +8,8 @@ Each seed is its own `wta train --seed S --seeds 1` subprocess (so seeds can be 
 an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_steps>_seed<S>``, whose
 ``params.msgpack`` and ``config.json`` are committed (so a study spread over sessions keeps its finished runs,
 and a run with them is never retrained; see checkpoints/README.md), beside ``curve.csv``, the learning curve
-cut from ``metrics.csv`` (whose diagnostics are too large to keep), with the critic loss and the critics'
-weight change where the run has them; ``--algos`` also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
+cut from ``metrics.csv`` (whose diagnostics are too large to keep), with each algorithm's critic loss and its
+critic's weight change; ``--algos`` also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
 default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
 with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
 policy, AGA and the myopic greedy heuristic; per run its critic shocks (updates whose critic loss is over
@@ -49,7 +49,10 @@ def run_folder(name: str, env_steps: int, seed: int) -> str:
 
 CURVE_WINDOW = 14_336  # env steps each plotted point averages over: one GSPPO update (512 environments x 28 steps)
 CURVE_COLUMNS = ("update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward")
-CRITIC_COLUMNS = ("critic_loss", "change_critic")  # kept too where the run has them (SAC, CrossQ): its shocks
+# Kept too where the run has them: each algorithm's critic loss and the critic's weight change in the update
+# (SAC, CrossQ: the twin critics; Rainbow: its C51 loss, the head; GSPPO, PPO: the value function).
+CRITIC_LOSSES = {"critic_loss": "change_critic", "loss": "change_head", "value_loss": "change_value"}
+CRITIC_COLUMNS = tuple(c for pair in CRITIC_LOSSES.items() for c in pair)
 SHOCK_FACTOR, SHOCK_WINDOW = 30.0, 20  # a critic shock: a loss over 30 times the median of the 20 updates before
 
 
@@ -84,11 +87,12 @@ def read_curve(out: str) -> dict[str, np.ndarray] | None:
 
 
 def critic_shocks(curve: dict[str, np.ndarray]) -> list[int] | None:
-    """The updates whose critic loss is over ``SHOCK_FACTOR`` times the median of the ``SHOCK_WINDOW`` updates
-    before (None for a run without a critic loss in its curve)."""
-    if "critic_loss" not in curve:
+    """The updates whose critic loss (``CRITIC_LOSSES``) is over ``SHOCK_FACTOR`` times the median of the
+    ``SHOCK_WINDOW`` updates before (None for a run without a critic loss in its curve)."""
+    name = next((c for c in CRITIC_LOSSES if c in curve), None)
+    if name is None:
         return None
-    loss = curve["critic_loss"]
+    loss = curve[name]
     return [int(curve["update"][i]) for i in range(SHOCK_WINDOW, len(loss))
             if loss[i] > SHOCK_FACTOR * np.median(loss[i - SHOCK_WINDOW:i])]
 
@@ -266,7 +270,8 @@ def main(argv=None):
         lines.append(f"| {label} | {h['feasible']:.1%} | {100 * h['mean_gap']:.2f} % | {z['feasible']:.1%} | "
                      f"{100 * z['mean_gap']:.2f} % |")
     lines += ["", f"Critic shocks: the updates whose critic loss is over {SHOCK_FACTOR:.0f} times the median of the "
-              f"{SHOCK_WINDOW} updates before (runs with a critic loss in their curve.csv).", "",
+              f"{SHOCK_WINDOW} updates before (SAC's and CrossQ's twin-critic loss, Rainbow's C51 loss, GSPPO's and "
+              "PPO's value loss; '-': a run whose curve.csv has none).", "",
               "| run | updates | env steps per seed | wall time | critic shocks |", "| --- | --- | --- | --- | --- |"]
     for run, r in results["runs"].items():
         shocks = r["critic_shocks"]

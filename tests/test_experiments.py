@@ -270,7 +270,7 @@ def test_baseline_runs_keep_their_learning_curves(tmp_path):
         out.mkdir()
         with open(out / "metrics.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            critic = ["critic_loss", "change_critic"] if algo == "sac" else []
+            critic = ["critic_loss", "change_critic"] if algo == "sac" else []  # GSPPO's run: no value loss
             w.writerow(["seed", "update", "env_steps", "mean_final_J", "feasible_share", "normalised_reward", "alpha",
                         *critic])
             for u in range(1, 41):
@@ -282,7 +282,7 @@ def test_baseline_runs_keep_their_learning_curves(tmp_path):
         assert bl.read_curve(str(out)) is None
         bl.keep_curve(str(out))
     curve = bl.read_curve(runs["sac", 1])
-    assert sorted(curve) == sorted(bl.CURVE_COLUMNS + bl.CRITIC_COLUMNS)
+    assert sorted(curve) == sorted(bl.CURVE_COLUMNS + ("critic_loss", "change_critic"))
     assert sorted(bl.read_curve(runs["gsppo", 0])) == sorted(bl.CURVE_COLUMNS)
     np.testing.assert_array_equal(curve["update"], np.arange(1, 41))
     np.testing.assert_allclose(curve["normalised_reward"], -1.0 / np.arange(1, 41) - 1, rtol=1e-6)
