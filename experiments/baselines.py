@@ -9,8 +9,8 @@ an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_s
 ``params.msgpack`` and ``config.json`` are committed (so a study spread over sessions keeps its finished runs,
 and a run with them is never retrained; see checkpoints/README.md), beside ``curve.csv``, the learning curve
 cut from ``metrics.csv`` (whose diagnostics are too large to keep), with each algorithm's critic loss and its
-critic's weight change; ``--algos`` also takes the ablations of ``VARIANTS``. Writes ``experiments/results/<name>.json`` and ``.md`` (``--name``,
-default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
+critic's weight change; ``--algos`` also takes the ablations of ``VARIANTS``. Writes
+``experiments/results/<name>.json`` and ``.md`` (``--name``, default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
 with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
 policy, AGA and the myopic greedy heuristic; per run its critic shocks (updates whose critic loss is over
 30 times the median of the 20 before); and ``<name>_curves.png``, each algorithm's learning curve (mean
@@ -56,6 +56,12 @@ CRITIC_COLUMNS = tuple(c for pair in CRITIC_LOSSES.items() for c in pair)
 SHOCK_FACTOR, SHOCK_WINDOW = 30.0, 20  # a critic shock: a loss over 30 times the median of the 20 updates before
 
 
+def csv_header(path: str) -> list[str]:
+    """The column names of a CSV file (its first line)."""
+    with open(path, encoding="utf-8") as fh:
+        return fh.readline().strip().split(",")
+
+
 def keep_curve(out: str) -> None:
     """Write ``<out>/curve.csv`` from the run's ``metrics.csv``: ``CURVE_COLUMNS`` of every update, and the
     ``CRITIC_COLUMNS`` it has. Once: an existing curve is rewritten only to add critic columns it lacks."""
@@ -64,13 +70,11 @@ def keep_curve(out: str) -> None:
     src, dst = os.path.join(out, "metrics.csv"), os.path.join(out, "curve.csv")
     if not os.path.exists(src):
         return
+    columns = CURVE_COLUMNS + tuple(c for c in CRITIC_COLUMNS if c in csv_header(src))
+    if os.path.exists(dst) and set(columns) <= set(csv_header(dst)):
+        return  # (the headers only: metrics.csv is up to 1 MB a run)
     with open(src, encoding="utf-8", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    columns = CURVE_COLUMNS + tuple(c for c in CRITIC_COLUMNS if rows and c in rows[0])
-    if os.path.exists(dst):
-        with open(dst, encoding="utf-8") as fh:
-            if set(columns) <= set(fh.readline().strip().split(",")):
-                return
     lines = [",".join(columns)] + [",".join(r[c] for c in columns) for r in rows]
     atomic_write_text(dst, "\n".join(lines) + "\n")
 
@@ -80,10 +84,8 @@ def read_curve(out: str) -> dict[str, np.ndarray] | None:
     path = os.path.join(out, "curve.csv")
     if not os.path.exists(path):
         return None
-    with open(path, encoding="utf-8") as fh:
-        names = fh.readline().strip().split(",")
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {c: table[:, i] for i, c in enumerate(names)}
+    return {c: table[:, i] for i, c in enumerate(csv_header(path))}
 
 
 def critic_shocks(curve: dict[str, np.ndarray]) -> list[int] | None:

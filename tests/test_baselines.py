@@ -354,6 +354,8 @@ def test_crossq_polyak_target_ablation_at_tau_one_is_crossq(small):
     assert gap > 1e-3, gap
     with pytest.raises(ValueError, match="target_tau"):
         tiny("crossq", target_tau=1.5)
+    with pytest.raises(ValueError, match="tau must be in"):  # SAC's own target step, the same bounds but 0
+        tiny("sac", tau=0.0)
 
 
 # --------------------------------------------------------------------------------------------- replay

@@ -255,6 +255,11 @@ class SACConfig(SoftConfig):
 
     ALGOS = ("sac",)
 
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 < self.tau <= 1.0:  # 0 would freeze the targets at their initial weights
+            raise ValueError(f"tau must be in (0, 1], not {self.tau}")
+
 
 @dataclasses.dataclass(frozen=True)
 class CrossQConfig(SoftConfig):
