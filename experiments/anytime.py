@@ -15,6 +15,8 @@ has), ``anytime_<family>.png`` and ``anytime.md``.
     python experiments/anytime.py --families s1 s2 s3 --count 256
     python experiments/anytime.py --families s4 s5 --count 64 --budget large [--reference-factor 10]
     python experiments/anytime.py --budget quick            # a minute: 16 s1 scenarios, few budgets
+    python experiments/anytime.py --families s1 --params checkpoints/dagger/params.msgpack --tag dagger
+    python experiments/anytime.py --families s1 s2 s3 s4 s5 --compare shipped dagger   # anytime_compare.md
 """
 from __future__ import annotations
 
@@ -107,7 +109,14 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     from wta_jax.solvers.exact import MAX_UNITS
 
     path = os.path.join(RESULTS, f"anytime_{family}{tag}.json")
-    doc = json.load(open(path)) if os.path.exists(path) else {"family": family, "count": count, "rows": []}
+    base = os.path.join(RESULTS, f"anytime_{family}.json")
+    if os.path.exists(path):
+        doc = json.load(open(path))
+    elif tag and tag != "_quick" and os.path.exists(base):  # another policy's file: the methods without a policy
+        doc = json.load(open(base))                         # are the same plans, so their rows are reused
+        doc["rows"] = [r for r in doc["rows"] if not r["method"].startswith("policy")]
+    else:
+        doc = {"family": family, "count": count, "rows": []}
     if doc.get("count") != count:
         doc = {"family": family, "count": count, "rows": []}
     policy_file = params or DEFAULT_POLICY
@@ -161,8 +170,9 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     return summarise(doc, exact_ok)
 
 
-def summarise(doc: dict, exact_ok: bool) -> dict:
-    """Mean gap (over feasible plans) and feasible share per row, against exact or the best plan found."""
+def summarise(doc: dict, exact_ok: bool, best_known=None) -> dict:
+    """Mean gap (over feasible plans) and feasible share per row, against exact or the best plan found (in this
+    doc, and in ``best_known``, a per-scenario ``J`` found elsewhere, where given)."""
     import numpy as np
 
     rows = doc["rows"]
@@ -170,7 +180,7 @@ def summarise(doc: dict, exact_ok: bool) -> dict:
     if exact_ok:
         ref = Js[[r["method"] == "exact" for r in rows]][0]
     else:
-        ref = Js.min(axis=0)
+        ref = Js.min(axis=0) if best_known is None else np.minimum(Js.min(axis=0), best_known)
     ok = np.isfinite(ref)
     table = []
     for r, J in zip(rows, Js):
@@ -222,8 +232,48 @@ def markdown(summaries: list[dict]) -> str:
                   "| method | budget | ms per scenario | feasible | mean gap |", "| --- | --- | --- | --- | --- |"]
         for r in s["table"]:
             gap = "-" if r["mean_gap"] is None else f"{100 * r['mean_gap']:.3f} %"
-            lines.append(f"| {r['method']} | {r['budget']} | {r['ms_per_scenario']:.2f} | {r['feasible']:.1%} | {gap} |")
+            lines.append(f"| {r['method']} | {r['budget']} | {r['ms_per_scenario']:.2f} | {r['feasible']:.1%} "
+                         f"| {gap} |")
         lines += ["", f"![{s['family']}](results/anytime_{s['family']}.png)", ""]
+    return "\n".join(lines)
+
+
+def compare(families: list[str], tags: list[str]) -> str:
+    """Markdown of the policy rows of several policies' runs (``--tag``) side by side, per family: time per
+    scenario, feasible share and mean gap, against exact (s1-s3) or the best plan any run found (s4, s5)."""
+    import numpy as np
+
+    lines = ["# Anytime planning: policies side by side", "",
+             f"`python experiments/anytime.py --compare {' '.join(tags)}`: the policy rows of each policy's "
+             "`--tag` run (`anytime_<family>_<tag>.json`), time per scenario of a batched call after compilation "
+             "(this 2-core CPU) / feasible share / mean gap over feasible plans. s4, s5: against the best plan "
+             "any method of any of these runs found.", ""]
+    for fam in families:
+        docs = {}
+        for tag in tags:
+            path = os.path.join(RESULTS, f"anytime_{fam}_{tag}.json")
+            if os.path.exists(path):
+                docs[tag] = json.load(open(path))
+        if not docs:
+            continue
+        exact_ok = fam in ("s1", "s2", "s3")
+        best = np.min([np.where(r["feasible"], r["J"], np.inf) for d in docs.values() for r in d["rows"]], axis=0)
+        tables = {tag: {(r["method"], r["budget"]): r for r in summarise(d, exact_ok, best)["table"]}
+                  for tag, d in docs.items()}
+        keys = [k for k in next(iter(tables.values())) if k[0].startswith("policy")]
+        count = next(iter(docs.values()))["count"]
+        lines += [f"## {fam} ({count} held-out Helsinki scenarios, against "
+                  f"{'exact' if exact_ok else 'the best found'})", "",
+                  "| method | budget | " + " | ".join(f"{t}: ms / feasible / gap" for t in docs) + " |",
+                  "| --- | --- | " + " | ".join("---" for _ in docs) + " |"]
+        for k in keys:
+            cells = []
+            for tag in docs:
+                r = tables[tag].get(k)
+                cells.append("-" if r is None or r["mean_gap"] is None else
+                             f"{r['ms_per_scenario']:.2f} / {r['feasible']:.1%} / {100 * r['mean_gap']:.3f} %")
+            lines.append(f"| {k[0]} | {k[1]} | " + " | ".join(cells) + " |")
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -240,8 +290,21 @@ def main(argv=None) -> int:
     ap.add_argument("--reference-factor", type=int, default=100,
                     help="s4, s5: the reference is local search at this many times the largest budget (a multiple "
                          "of 10)")
+    ap.add_argument("--tag", default="", help="keep this run's rows in anytime_<family>_<tag>.json (the rows of "
+                                                "methods without a policy copied from anytime_<family>.json), to "
+                                                "compare policies with --compare")
+    ap.add_argument("--compare", nargs="+", default=None, metavar="TAG",
+                    help="write anytime_compare.md: the policy rows of these --tag runs side by side (plans nothing)")
     args = ap.parse_args(argv)
     from wta_jax.io import atomic_write_text
+
+    if args.compare:
+        text = compare(args.families, args.compare)
+        atomic_write_text(os.path.join(HERE, "anytime_compare.md"), text)
+        print(text)
+        return 0
+    if args.tag and not args.tag.replace("_", "").isalnum():
+        raise SystemExit(f"--tag must be letters, digits and _, not {args.tag!r}")
 
     budget = {"full": FULL, "large": LARGE, "quick": QUICK}[args.budget]
     count = 16 if args.budget == "quick" else args.count
@@ -249,11 +312,11 @@ def main(argv=None) -> int:
     os.makedirs(args.sets, exist_ok=True)
     summaries = []
     for fam in families:
-        tag = "_quick" if args.budget == "quick" else ""
+        tag = "_quick" if args.budget == "quick" else f"_{args.tag}" if args.tag else ""
         s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor, args.params)
         draw(s, os.path.join(RESULTS, f"anytime_{fam}{tag}.png"))
         summaries.append(s)
-    if args.budget != "quick":  # the report holds every family with results, not only this run's
+    if args.budget != "quick" and not args.tag:  # the report holds every family with results, not only this run's
         done = [f for f in ("s1", "s2", "s3", "s4", "s5") if os.path.exists(os.path.join(RESULTS, f"anytime_{f}.json"))]
         every = [summarise(json.load(open(os.path.join(RESULTS, f"anytime_{f}.json"))), f in ("s1", "s2", "s3"))
                  for f in done]
