@@ -15,8 +15,9 @@ has), ``anytime_<family>.png`` and ``anytime.md``.
     python experiments/anytime.py --families s1 s2 s3 --count 256
     python experiments/anytime.py --families s4 s5 --count 64 --budget large [--reference-factor 10]
     python experiments/anytime.py --budget quick            # a minute: 16 s1 scenarios, few budgets
-    python experiments/anytime.py --families s1 --params checkpoints/dagger/params.msgpack --tag dagger
-    python experiments/anytime.py --families s1 s2 s3 s4 s5 --compare shipped dagger   # anytime_compare.md
+    python experiments/anytime.py --families s1 --params checkpoints/imitation_v3_bc02/params.msgpack \
+        --tag imitation_v3_bc02                              # another policy's rows, in anytime_s1_<tag>.json
+    python experiments/anytime.py --families s1 s2 s3 s4 s5 --compare shipped imitation_v3_bc02  # side by side
 """
 from __future__ import annotations
 
@@ -31,15 +32,18 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 RESULTS = os.path.join(HERE, "results")
 
-# polish: (starts, chains, kicks) of multi-start then iterated descent; local: (chains, steps) of annealing;
+# polish: (starts, chains, kicks) of multi-start then iterated descent; sample_polish: (samples, chains, kicks) of
+# best of k sampled rollouts then iterated descent; local: (chains, steps) of annealing;
 # ils: (chains, kicks) of iterated descent from the myopic plan; ga: generations.
 FULL = {"samples": (4, 16, 64, 256), "starts": (4, 16, 64, 256),
         "polish": ((4, 8, 4), (16, 8, 8), (64, 8, 8), (64, 16, 32)),
+        "sample_polish": ((16, 8, 8), (64, 8, 8)),
         "local": ((8, 100), (8, 400), (32, 2000)), "ils": ((8, 8), (8, 32), (32, 64)), "ga": (50, 200)}
-QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((4, 4, 4),), "local": ((8, 100),), "ils": ((4, 4),),
-         "ga": (20,)}
+QUICK = {"samples": (4, 16), "starts": (4, 16), "polish": ((4, 4, 4),), "sample_polish": ((4, 4, 4),),
+         "local": ((8, 100),), "ils": ((4, 4),), "ga": (20,)}
 # s4 and s5: fewer budgets, so that the reference (local search at 100 x the largest budget) fits a session.
-LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 8, 8), (64, 8, 32)), "local": ((8, 100), (8, 400)),
+LARGE = {"samples": (16,), "starts": (16, 64), "polish": ((16, 8, 8), (64, 8, 32)), "sample_polish": ((16, 8, 8),),
+         "local": ((8, 100), (8, 400)),
          "ils": ((8, 8), (8, 32)), "ga": (50,)}
 
 
@@ -73,6 +77,10 @@ def methods(budget: dict, exact_ok: bool):
         out.append(("policy multi-start + polish", f"k={k}, {chains}x{kicks} kicks", k * chains * kicks,
                     lambda pol, p, d, k=k, c=chains, n=kicks: plan_set(pol, p, d, starts=k, key=key, polish_kicks=n,
                                                                        polish_chains=c)))
+    for k, chains, kicks in budget.get("sample_polish", ()):
+        out.append(("policy best of k + polish", f"k={k}, {chains}x{kicks} kicks", k * chains * kicks,
+                    lambda pol, p, d, k=k, c=chains, n=kicks: plan_set(pol, p, d, k, key, polish_kicks=n,
+                                                                       polish_chains=c)))
 
     def from_myopic(search):
         """A runner of ``search(p, data, idx, target, path)`` from the myopic greedy plans (repaired)."""
@@ -97,7 +105,7 @@ def methods(budget: dict, exact_ok: bool):
 
 
 def run_family(family: str, count: int, seed: int, budget: dict, folder: str, tag: str = "",
-               reference_factor: int = 100, params: str | None = None) -> dict:
+               reference_factor: int = 100, params: str | None = None, replan: tuple = ()) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
@@ -124,6 +132,7 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
     if doc.get("policy_sha256") != digest:  # rows of another policy are not this one's: planned anew
         doc["rows"] = [r for r in doc["rows"] if not r["method"].startswith("policy")]
     doc["policy"], doc["policy_sha256"] = os.path.relpath(policy_file, ROOT), digest
+    doc["rows"] = [r for r in doc["rows"] if r["method"] not in replan]  # planned (and timed) anew
     d = load_set(held_out_set(family, "helsinki", count, seed, folder))
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
@@ -239,8 +248,9 @@ def markdown(summaries: list[dict]) -> str:
 
 
 def compare(families: list[str], tags: list[str]) -> str:
-    """Markdown of the policy rows of several policies' runs (``--tag``) side by side, per family: time per
-    scenario, feasible share and mean gap, against exact (s1-s3) or the best plan any run found (s4, s5)."""
+    """Markdown of the policy rows of several policies' runs (``--tag``; ``shipped``: the untagged run) side by
+    side, per family: time per scenario, feasible share and mean gap, against exact (s1-s3) or the best plan any
+    run found (s4, s5)."""
     import numpy as np
 
     lines = ["# Anytime planning: policies side by side", "",
@@ -250,8 +260,8 @@ def compare(families: list[str], tags: list[str]) -> str:
              "any method of any of these runs found.", ""]
     for fam in families:
         docs = {}
-        for tag in tags:
-            path = os.path.join(RESULTS, f"anytime_{fam}_{tag}.json")
+        for tag in tags:  # "shipped": the untagged run, the shipped policy's
+            path = os.path.join(RESULTS, f"anytime_{fam}.json" if tag == "shipped" else f"anytime_{fam}_{tag}.json")
             if os.path.exists(path):
                 docs[tag] = json.load(open(path))
         if not docs:
@@ -295,6 +305,8 @@ def main(argv=None) -> int:
                                                 "compare policies with --compare")
     ap.add_argument("--compare", nargs="+", default=None, metavar="TAG",
                     help="write anytime_compare.md: the policy rows of these --tag runs side by side (plans nothing)")
+    ap.add_argument("--replan", nargs="+", default=(), metavar="METHOD",
+                    help="plan (and time) these methods' rows anew, e.g. --replan 'local search' AGA")
     args = ap.parse_args(argv)
     from wta_jax.io import atomic_write_text
 
@@ -303,8 +315,9 @@ def main(argv=None) -> int:
         atomic_write_text(os.path.join(HERE, "anytime_compare.md"), text)
         print(text)
         return 0
-    if args.tag and not args.tag.replace("_", "").isalnum():
-        raise SystemExit(f"--tag must be letters, digits and _, not {args.tag!r}")
+    if args.tag and not args.tag.replace("_", "").isalnum() or args.tag in ("shipped", "quick"):
+        raise SystemExit(f"--tag must be letters, digits and _, and neither shipped (the untagged run's name in "
+                         f"--compare) nor quick, not {args.tag!r}")
 
     budget = {"full": FULL, "large": LARGE, "quick": QUICK}[args.budget]
     count = 16 if args.budget == "quick" else args.count
@@ -313,7 +326,8 @@ def main(argv=None) -> int:
     summaries = []
     for fam in families:
         tag = "_quick" if args.budget == "quick" else f"_{args.tag}" if args.tag else ""
-        s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor, args.params)
+        s = run_family(fam, count, args.seed, budget, args.sets, tag, args.reference_factor, args.params,
+                       tuple(args.replan))
         draw(s, os.path.join(RESULTS, f"anytime_{fam}{tag}.png"))
         summaries.append(s)
     if args.budget != "quick" and not args.tag:  # the report holds every family with results, not only this run's

@@ -6,8 +6,8 @@ training sets of s1-s3, from the default run's GSPPO policy, with the validation
 
 Trains :mod:`wta_jax.agents.imitation` on the exact plans of the 1,000-scenario Helsinki training sets
 (``experiments/results/sets/train_<family>_1000_0.npz``, the sets the RL policies trained on; the plans are
-solved once and cached beside each set, ``<set>.optima.npz``), evaluating greedy plans on validation sets (Helsinki, seed 555, 256
-scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports the parameters of the
+solved once and cached beside each set, ``<set>.optima.npz``), evaluating greedy plans on validation sets
+(Helsinki, seed 555, 256 scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports the parameters of the
 step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's config, so ``wta plan
 --params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and ``<name>.png``.
 Score the export on the held-out sets with ``experiments/policy_sizes.py``.
@@ -19,8 +19,9 @@ plan's prefix fixed: :func:`wta_jax.agents.imitation.completion_labels`), and ad
 ones it trains on (the exact plans' and every earlier round's), so the policy learns from the states its own
 mistakes lead to, not only from those on optimal plans:
 
-    python experiments/imitation.py --init wta_jax/data/policy/params.msgpack --dagger-rounds 3 --steps 400 \
-        --families s1 s2 s3 --out checkpoints/dagger --name dagger
+    python experiments/imitation.py --init checkpoints/imitation_v3_bc02/params.msgpack --families s1 s2 s3 \
+        --dagger-families s1 s3 --dagger-rounds 3 --steps 200 --eval-every 50 --lr 3e-4 --lr-end 3e-5 \
+        --out checkpoints/dagger --name dagger        # the shipped policy (experiments/shipped_policy.sh)
 """
 from __future__ import annotations
 

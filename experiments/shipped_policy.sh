@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # How the shipped policy (wta_jax/data/policy/params.msgpack = checkpoints/shipped/params.msgpack) was made:
 # the default GSPPO run, then imitation of exact plans in two stages, then 40 GSPPO updates with the imitation
-# term. Each stage is skipped where its output exists (rerun after deleting it). About 100 min on the 2-core
-# CPU of this project with other jobs beside it: the exact plans of the sets about 35 (solved once, cached beside
-# each set as <set>.optima.npz), the cloning 40, the default run 12-20, the RL stage 8. Run from the repository root: bash experiments/shipped_policy.sh
+# term (checkpoints/imitation_v3_bc02, the policy shipped before), then DAgger: three rounds of its own plans
+# labelled by the best completions. Each stage is skipped where its output exists (rerun after deleting it).
+# About 130 min on the 2-core CPU of this project with other jobs beside it: the exact plans of the sets about 35
+# (solved once, cached beside each set as <set>.optima.npz), the cloning 40, the default run 12-20, the RL stage
+# 8, DAgger 25-50. Run from the repository root: bash experiments/shipped_policy.sh
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 WTA=${WTA:-.venv/bin/wta}
@@ -42,5 +44,12 @@ EOF
     --init checkpoints/imitation_v3/params.msgpack --updates 40 --lr-start 1e-4 --lr-end 3e-5 \
     --ent-start 0.001 --ent-end 0 --imitation-coef 0.2 --out checkpoints/imitation_v3_bc02
 
-echo "made checkpoints/imitation_v3_bc02/params.msgpack; to ship it: copy it to checkpoints/shipped/ and"
-echo "wta_jax/data/policy/params.msgpack (a test keeps the two equal)"
+# 5. DAgger (Ross et al. 2011) from it: 3 rounds of 200 cloning steps on the exact plans of s1-s3 and the labelled
+#    own plans of s1 and s3 (each state labelled by the first decision of the best completion of the plan so
+#    far); the step with the best validation gap is exported (step 150, in round 1).
+[ -f checkpoints/shipped/params.msgpack ] || "$PY" experiments/imitation.py \
+    --init checkpoints/imitation_v3_bc02/params.msgpack --families s1 s2 s3 --dagger-families s1 s3 \
+    --dagger-rounds 3 --steps 200 --eval-every 50 --lr 3e-4 --lr-end 3e-5 --out checkpoints/shipped --name dagger
+
+echo "made checkpoints/shipped/params.msgpack; to ship it: copy it to wta_jax/data/policy/params.msgpack (a test"
+echo "keeps the two equal)"

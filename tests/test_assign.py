@@ -119,7 +119,7 @@ def test_same_forces_in_metres_and_lonlat_give_the_same_plan(assigned, tmp_path)
 def test_assign_with_the_shipped_policy_from_another_folder(assigned, tmp_path, monkeypatch, capsys):
     """The shipped policy is found from any folder (it travels in the package), for assign and for plan."""
     monkeypatch.chdir(tmp_path)
-    assert wta_main(["assign", "--forces", EXAMPLE, "--out", "p", "--method", "policy", "--starts", "4"]) == 0
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", "p", "--method", "policy", "--samples", "4"]) == 0
     rec = json.loads((tmp_path / "p" / "plan.json").read_text())
     assert rec["method"] == "policy" and rec["figures"]["feasible"]
     exact = json.loads((assigned / "plan.json").read_text())["figures"]["J"]

@@ -301,3 +301,29 @@ def test_baseline_runs_keep_their_learning_curves(tmp_path):
     assert bl.draw_curves(runs, str(tmp_path / "c.png"), "t") and (tmp_path / "c.png").stat().st_size > 0
     assert not bl.draw_curves({("ppo", 0): str(tmp_path / "none")}, str(tmp_path / "d.png"), "t")
     assert not (tmp_path / "d.png").exists()
+
+
+def test_anytime_compare_puts_policies_side_by_side_against_the_best_either_found(tmp_path, monkeypatch):
+    """``anytime.py --compare``: "shipped" reads the untagged run, a tag its own file; on a family beyond the
+    exact solver every gap is against the best plan of any run (here the other policy's), infeasible plans
+    left out of the mean."""
+    from experiments import anytime
+
+    monkeypatch.setattr(anytime, "RESULTS", str(tmp_path))
+
+    def doc(greedy_J, greedy_ok):
+        rows = [{"method": "myopic greedy", "budget": "-", "ms_per_scenario": 1.0, "J": [2.0, 2.0],
+                 "feasible": [True, True]},
+                {"method": "policy greedy", "budget": "-", "ms_per_scenario": 0.5, "J": greedy_J,
+                 "feasible": greedy_ok}]
+        return {"family": "s4", "count": 2, "rows": rows}
+
+    (tmp_path / "anytime_s4.json").write_text(json.dumps(doc([1.0, 1.5], [True, True])))
+    (tmp_path / "anytime_s4_other.json").write_text(json.dumps(doc([1.2, 1.0], [True, False])))
+    text = anytime.compare(["s4", "s5"], ["shipped", "other"])
+    row = next(line for line in text.splitlines() if line.startswith("| policy greedy"))
+    # best found: 1.0 and 1.5 (scenario 1's 1.0 of "other" is infeasible, so shipped's 1.5 is the best there)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2] == "0.50 / 100.0% / 0.000 %"  # shipped: 1.0 / 1.0 and 1.5 / 1.5
+    assert cells[3] == "0.50 / 50.0% / 20.000 %"  # other: 1.2 / 1.0, the infeasible one left out
+    assert "## s5" not in text  # no runs of s5: no section

@@ -44,9 +44,11 @@ class AssignConfig:
     time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
                                         "time after its own plans goes to local search from its best plan")
     policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
-    starts: int = _f(64, "policy: best of greedy plans in this many unit orders (multi-start; the first is the "
-                         "file's order, guarded)")
-    samples: int = _f(0, "policy: also this many sampled rollouts (each in a random unit order)")
+    starts: int = _f(1, "policy: best of greedy plans in this many unit orders (multi-start; the first is the "
+                        "file's order, guarded)")
+    samples: int = _f(63, "policy: also this many sampled rollouts (each in a random unit order with --starts > 1); "
+                          "the default, the greedy plan and 63 samples, beat 64 unit orders on held-out s1-s3, and 16 "
+                          "samples 16 orders on s4 (experiments/anytime_compare.md)")
     seed: int = _f(0, "random seed (sampling, local search)")
     candidates: bool = _f(False, "also write plan_candidates.geojson: every candidate path with its metrics")
 
@@ -95,7 +97,8 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
         budget = "" if cfg.time_limit is None else f" within {cfg.time_limit:g} s"
         return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s"
-    # The policy: multi-start greedy (and sampled rollouts), then local search from its best plan in the time left.
+    # The policy: greedy, sampled rollouts (and other unit orders), then local search from its best plan in the
+    # time left.
     import jax.numpy as jnp
 
     from wta_jax.plan import load_policy, plan_set, polish
@@ -103,7 +106,7 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
     policy = load_policy(cfg.policy)
     t0 = time.perf_counter()
     target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), starts=cfg.starts)
-    detail = (f"best of greedy plans in {cfg.starts} unit orders (the first guarded)"
+    detail = ("best of the guarded greedy plan" + (f", {cfg.starts - 1} more unit orders" if cfg.starts > 1 else "")
               + (f" and {cfg.samples} samples" if cfg.samples else "") + f", {time.perf_counter() - t0:.2f} s")
     if cfg.time_limit is not None:  # rounds of iterated descent (32 chains x 16 kicks) while time is left
         target, path, rounds = polish(params, env_data, jnp.arange(1), target, path, jax.random.PRNGKey(cfg.seed + 1),

@@ -318,13 +318,14 @@ def bench_diagnostics(seed: int, algos=("gsppo", "ppo"), env_counts=(256, 1024),
     return out
 
 
-def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
+def bench_plan(seed: int, data=None, p=None, repeats: int = 3, policy_file: str | None = None) -> dict:
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
     :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.
 
     Three figures: without the cover guard, and with the guard on every episode -- its worst case; then the
-    shipped policy as ``wta plan`` runs it, with the default guard, which re-runs only the plans that end
-    infeasible (a few % of a trained policy's own; most of an untrained one's), so its cost lies between."""
+    shipped policy (or the one in the file ``policy_file``) as ``wta plan`` runs it, with the default guard, which
+    re-runs only the plans that end infeasible (a few % of a trained policy's own; most of an untrained one's),
+    so its cost lies between."""
     if data is None:
         d = _bench_set("s1", 100, seed)
     import jax
@@ -352,7 +353,7 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
             jax.block_until_ready(greedy_batch(cfg, p, params, big, idx, True))
 
     out = {}
-    shipped = load_policy(None)
+    shipped = load_policy(policy_file)
     for name, run in (("plan_scenarios_per_second", lambda: plan_set(policy, p, big, 0, guard=False)),
                       ("plan_guarded_scenarios_per_second", guarded_everywhere),
                       ("plan_shipped_scenarios_per_second", lambda: plan_set(shipped, p, big))):
@@ -366,7 +367,8 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3) -> dict:
     print(f"greedy planning: {out['plan_scenarios_per_second']:,.0f} s1 scenarios per second without the cover "
           f"guard, {out['plan_guarded_scenarios_per_second']:,.0f} with it on every episode ({big.num_scenarios} "
           f"scenarios in batches of {PLAN_BATCH}, compile excluded, best of {repeats}); the shipped policy with "
-          f"the default guard: {out['plan_shipped_scenarios_per_second']:,.0f}")
+          f"the default guard{'' if policy_file is None else ' (' + policy_file + ')'}: "
+          f"{out['plan_shipped_scenarios_per_second']:,.0f}")
     return out
 
 

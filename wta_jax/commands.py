@@ -23,6 +23,8 @@ class BenchConfig:
     map: str | None = _f(None, "map for prep (default: the bundled map)")
     count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
     seed: int = _f(12345, "seed of the benchmark's scenarios")
+    policy: str | None = _f(None, "with --what plan: the trained policy whose guarded greedy planning is timed "
+                                  "(default: the shipped one)")
     json_out: str | None = _f(None, "also write the figures to this JSON file")
 
 
@@ -35,7 +37,7 @@ def cmd_bench(cfg: BenchConfig, args: argparse.Namespace) -> int:
     elif cfg.what == "model":
         res = bench.bench_model(cfg.count, cfg.seed)
     elif cfg.what == "plan":
-        res = bench.bench_plan(cfg.seed)
+        res = bench.bench_plan(cfg.seed, policy_file=cfg.policy)
     elif cfg.what == "diagnostics":
         res = bench.bench_diagnostics(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
     elif cfg.algo == "gsppo":
