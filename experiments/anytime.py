@@ -167,10 +167,11 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
         from wta_jax.solvers.search import greedy_set, local_set
 
         idx = jnp.arange(data.num_scenarios)
-        t, q = greedy_set(p, data, idx, True)
+        t, q = jax.block_until_ready(greedy_set(p, data, idx, True))
         t0 = time.perf_counter()
         for r in range(max(1, reference_factor // 10)):  # rounds of 10 x the steps
             t, q = local_set(p, data, idx, t, q, jax.random.PRNGKey(100 + r), chains, 10 * steps)
+        jax.block_until_ready((t, q))  # the time of the search, not of its dispatch (compilation included)
         f = cost_set(data.scen, data.der, p, jnp.asarray(t), jnp.asarray(q))
         doc["rows"].append({"method": "reference", "budget": f"local {chains}x{steps} x{reference_factor}", "x": 0,
                             "ms_per_scenario": 1000 * (time.perf_counter() - t0) / data.num_scenarios,
