@@ -128,6 +128,21 @@ def test_assign_with_the_shipped_policy_from_another_folder(assigned, tmp_path, 
     assert json.loads((tmp_path / "plans.json").read_text())[0]["target"]
 
 
+def test_assign_with_a_q_network_turns_its_samples_into_unit_orders(assigned, tmp_path, capsys):
+    """A Rainbow export has no policy to sample from: the default 63 samples become 63 more unit orders, said so,
+    and the plan is feasible and no better than the optimum."""
+    rainbow = os.path.join(ROOT, "checkpoints", "baselines", "rainbow_4300800_seed0", "params.msgpack")
+    out = tmp_path / "q"
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "policy", "--policy", rainbow,
+                     "--samples", "3"]) == 0
+    said = capsys.readouterr()
+    assert "a rainbow policy cannot be sampled; its 3 samples become 3 more unit orders" in said.err
+    assert "policy (best of the guarded greedy plan, 3 more unit orders, " in said.out
+    rec = json.loads((out / "plan.json").read_text())
+    assert rec["figures"]["feasible"]
+    assert rec["figures"]["J"] >= json.loads((assigned / "plan.json").read_text())["figures"]["J"] - 1e-6
+
+
 def test_packaged_policy_is_the_shipped_run_and_is_in_the_wheel():
     from wta_jax.plan import DEFAULT_POLICY
 

@@ -104,10 +104,15 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
     from wta_jax.plan import load_policy, plan_set, polish
 
     policy = load_policy(cfg.policy)
+    samples, starts = cfg.samples, cfg.starts
+    if samples and not policy.config.stochastic:  # a Q-network (Rainbow) has no policy to sample from
+        _say(f"note: a {policy.config.algo} policy cannot be sampled; its {samples} samples become {samples} more "
+             f"unit orders")
+        samples, starts = 0, starts + samples
     t0 = time.perf_counter()
-    target, path = plan_set(policy, params, env_data, cfg.samples, jax.random.PRNGKey(cfg.seed), starts=cfg.starts)
-    detail = ("best of the guarded greedy plan" + (f", {cfg.starts - 1} more unit orders" if cfg.starts > 1 else "")
-              + (f" and {cfg.samples} samples" if cfg.samples else "") + f", {time.perf_counter() - t0:.2f} s")
+    target, path = plan_set(policy, params, env_data, samples, jax.random.PRNGKey(cfg.seed), starts=starts)
+    detail = ("best of the guarded greedy plan" + (f", {starts - 1} more unit orders" if starts > 1 else "")
+              + (f" and {samples} samples" if samples else "") + f", {time.perf_counter() - t0:.2f} s")
     if cfg.time_limit is not None:  # rounds of iterated descent (32 chains x 16 kicks) while time is left
         target, path, rounds = polish(params, env_data, jnp.arange(1), target, path, jax.random.PRNGKey(cfg.seed + 1),
                                       kicks=16, chains=32, seconds=cfg.time_limit - (time.perf_counter() - t0),
