@@ -10,11 +10,11 @@ an interrupted one resumes); its folder is ``checkpoints/baselines/<name>_<env_s
 and a run with them is never retrained; see checkpoints/README.md), beside ``curve.csv``, the learning curve
 cut from ``metrics.csv`` (whose diagnostics are too large to keep), with each algorithm's critic loss and its
 critic's weight change; ``--algos`` also takes the ablations of ``VARIANTS``. Writes
-``experiments/results/<name>.json`` and ``.md`` (``--name``, default ``baselines``): per algorithm the mean and spread over seeds, and per policy and set the greedy plans
-with and without the cover guard (feasible share, mean gap to the exact optimum), beside the shipped GSPPO
-policy, AGA and the myopic greedy heuristic; per run its critic shocks (updates whose critic loss is over
-30 times the median of the 20 before); and ``<name>_curves.png``, each algorithm's learning curve (mean
-over its seeds, their range shaded) from the runs' ``curve.csv``.
+``experiments/results/<name>.json`` and ``.md`` (``--name``, default ``baselines``): per algorithm the mean and
+spread over seeds, and per policy and set the greedy plans with and without the cover guard (feasible share, mean
+gap to the exact optimum), beside the default run's GSPPO policy, AGA and the myopic greedy heuristic; per run its
+critic shocks (updates whose critic loss is over 30 times the median of the 20 before); and ``<name>_curves.png``,
+each algorithm's learning curve (mean over its seeds, their range shaded) from the runs' ``curve.csv``.
 """
 from __future__ import annotations
 

@@ -7,9 +7,10 @@ training sets of s1-s3, from the default run's GSPPO policy, with the validation
 Trains :mod:`wta_jax.agents.imitation` on the exact plans of the 1,000-scenario Helsinki training sets
 (``experiments/results/sets/train_<family>_1000_0.npz``, the sets the RL policies trained on; the plans are
 solved once and cached beside each set, ``<set>.optima.npz``), evaluating greedy plans on validation sets
-(Helsinki, seed 555, 256 scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports the parameters of the
-step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's config, so ``wta plan
---params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and ``<name>.png``.
+(Helsinki, seed 555, 256 scenarios per family; never the held-out sets) every ``--eval-every`` steps, and exports
+the parameters of the step with the lowest mean validation gap as ``<out>/params.msgpack`` (the initial policy's
+config, so ``wta plan --params`` reads it). Writes ``<out>/metrics.csv``, ``experiments/results/<name>.json`` and
+``<name>.png``.
 Score the export on the held-out sets with ``experiments/policy_sizes.py``.
 
 ``--dagger-rounds R`` (DAgger, Ross et al. 2011): ``R`` rounds of ``--steps`` steps each; every round first
@@ -21,7 +22,7 @@ mistakes lead to, not only from those on optimal plans:
 
     python experiments/imitation.py --init checkpoints/imitation_v3_bc02/params.msgpack --families s1 s2 s3 \
         --dagger-families s1 s3 --dagger-rounds 3 --steps 200 --eval-every 50 --lr 3e-4 --lr-end 3e-5 \
-        --out checkpoints/dagger --name dagger        # the shipped policy (experiments/shipped_policy.sh)
+        --out checkpoints/dagger --name dagger   # how the shipped policy was made (shipped_policy.sh's last stage)
 """
 from __future__ import annotations
 
