@@ -165,15 +165,40 @@ def test_static_step_windows_give_the_traced_masks(family, monkeypatch):
     assert compared >= 24
 
 
-def test_disjoint_unions_is_the_subset_convolution():
-    rng = np.random.default_rng(0)
-    f, g = rng.integers(0, 3, size=(2, 5, 32)).astype(np.float32)  # 5 rows over the sets of 5 units
-    want = np.zeros_like(f)
-    for s in range(32):
-        for t in range(32):
-            if t & s == t:
-                want[:, s] += f[:, t] * g[:, s ^ t]
-    np.testing.assert_array_equal(np.asarray(disjoint_unions(jnp.asarray(f), jnp.asarray(g))), want)
+@pytest.mark.parametrize("r", [0, 2, 5, 6, 7])  # one word and less, one word, two and four words
+def test_disjoint_unions_and_closure_against_brute_force(r):
+    rng = np.random.default_rng(r)
+    n = 2 ** r
+    f, g = rng.random((4, n)) < 0.3, rng.random(n) < 0.4  # 4 families and one, over the sets of r units
+    unions = np.zeros_like(f)
+    closure = np.zeros_like(f)
+    for s in range(n):
+        for t in range(n):
+            if t & s == t:  # t is part of s
+                unions[:, s] |= f[:, t] & g[s ^ t]
+                closure[:, s] |= f[:, t]
+    words = guard.pack_sets(jnp.asarray(f))
+    chex.assert_shape(words, (4, max(1, n // 32)))
+    np.testing.assert_array_equal(np.asarray(guard.unpack_sets(words, r)), f)
+    np.testing.assert_array_equal(np.asarray(guard.unpack_sets(disjoint_unions(words, jnp.asarray(g)), r)), unions)
+    np.testing.assert_array_equal(np.asarray(guard.unpack_sets(guard.subset_closure(words, r), r)), closure)
+    assert r < 2 or (unions.any() and not unions.all())  # neither empty nor everything: the comparison can fail
+
+
+def test_fewest_helpers_by_type_equals_sorting_the_units():
+    # The count condition's "fewest units that make up a lack, largest first", counted by unit type, against
+    # sorting every unit's firepower (what it replaced); needs at exact multiples of a type's firepower included.
+    p = Params()
+    rng = np.random.default_rng(4)
+    for trial in range(64):
+        n = int(rng.integers(1, 12))
+        types = rng.integers(0, 4, n)
+        join = rng.random((5, n, 3)) < 0.5  # [O, N, K]
+        need = (rng.integers(-1, 13, (5, 3)) if trial % 2 else rng.uniform(-1, 25, (5, 3))).astype(np.float32)
+        z = np.where(join, np.asarray(p.atk, np.float32)[types][None, :, None], 0.0)
+        want = np.sum(np.cumsum(-np.sort(-z, axis=1), 1) < need[:, None, :], 1) + 1.0
+        got = guard.fewest_helpers(p, jnp.asarray(need), jnp.asarray(join), jnp.asarray(types))
+        np.testing.assert_array_equal(np.asarray(got), want, err_msg=f"trial {trial}")
 
 
 def test_guard_is_exact_on_s1_sized_episodes():
@@ -280,11 +305,42 @@ def test_guarded_greedy_plans_are_feasible_where_a_plan_is(s1_random_policy):
 
 
 def test_lazy_guard_equals_guarding_every_episode(s1_random_policy):
+    # On s1 every step is the exact endgame: re-running only the plans that end infeasible (what plan_set does
+    # where episodes have steps before it) gives the plans of guarding every episode (what it does on s1).
+    from wta_jax.plan import _guarded_greedy
+
     policy, p, data = s1_random_policy
-    t, q = plan_set(policy, p, data)
-    t_all, q_all, feasible = greedy_batch(policy.config, p, policy.params, data, jnp.arange(data.num_scenarios), True)
+    index = jnp.arange(data.num_scenarios)
+    t, q, ok = (np.array(x) for x in greedy_batch(policy.config, p, policy.params, data, index, False))  # writable
+    assert 0 < (~ok).sum() < ok.size  # some plans are re-run, some kept
+    _guarded_greedy(policy, p, data, np.asarray(index), t, q, ok)
+    t_all, q_all, feasible = greedy_batch(policy.config, p, policy.params, data, index, True)
     np.testing.assert_array_equal(t, np.asarray(t_all))
     np.testing.assert_array_equal(q, np.asarray(q_all))
+    t_set, q_set = plan_set(policy, p, data)
+    np.testing.assert_array_equal(t_set, t)
+    np.testing.assert_array_equal(q_set, q)
+
+
+def test_guard_reruns_only_infeasible_plans_where_episodes_open_before_the_endgame():
+    # s2-sized episodes (10 units, 6 targets): steps 0-1 come before the exact endgame, where the guard's
+    # preference for certified actions can change a plan that would have ended feasible. plan_set keeps every
+    # plan the policy made feasible on its own and re-runs the others with the guard.
+    types = np.array([0, 1, 1, 2, 2, 2, 2, 3, 3, 3])
+    p, data = tight_set(16, 16, types, 6, 2)
+    assert guard.has_open_steps(10, 6)
+    env = AssignmentEnv(p, data)
+    obs = jax.jit(jax.vmap(env.reset_to))(jnp.arange(1))[1]
+    cfg = TrainConfig(hidden=16)
+    net = cfg.network()
+    policy = Policy(cfg, jax.jit(net.init)(jax.random.PRNGKey(6), net.initial_carry(1), obs, jnp.ones((1,), bool)))
+    index = jnp.arange(data.num_scenarios)
+    t0, q0, ok = (np.asarray(x) for x in greedy_batch(cfg, p, policy.params, data, index, False))
+    t_all, q_all, _ = (np.asarray(x) for x in greedy_batch(cfg, p, policy.params, data, index, True))
+    assert 0 < ok.sum() < ok.size  # some plans kept, some re-run
+    t, q = plan_set(policy, p, data)
+    np.testing.assert_array_equal(t, np.where(ok[:, None], t0, t_all))
+    np.testing.assert_array_equal(q, np.where(ok[:, None], q0, q_all))
 
 
 def test_guarded_reruns_pad_to_few_sizes():

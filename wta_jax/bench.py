@@ -322,10 +322,9 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3, policy_file: str 
     """Greedy planning of 4,000 s1 scenarios with an initial (untrained) default network, batched as
     :func:`wta_jax.plan.plan_set` batches; the best of ``repeats`` timed runs after a compiled warm-up.
 
-    Three figures: without the cover guard, and with the guard on every episode -- its worst case; then the
-    shipped policy (or the one in the file ``policy_file``) as ``wta plan`` runs it, with the default guard, which
-    re-runs only the plans that end infeasible (a few % of a trained policy's own; most of an untrained one's),
-    so its cost lies between."""
+    Three figures: without the cover guard, and with the guard on every episode; then the shipped policy (or
+    the one in the file ``policy_file``) as ``wta plan`` runs it, with the default guard (on s1, whose every
+    step is the guard's exact endgame, on every episode: :func:`wta_jax.plan.plan_set`)."""
     if data is None:
         d = _bench_set("s1", 100, seed)
     import jax

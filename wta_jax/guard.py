@@ -13,9 +13,11 @@ longest so far.
 **Endgame: exact.** When every unit still to come lies among the episode's last ``R`` units, the guard
 decides exactly whether they can cover every target: a covering completion gives each target ``t`` its own
 subset ``S_t`` of those units that covers it, so a dynamic programme over the targets, its state the set of
-units used so far (``2^R`` states, each step a subset convolution), finds one when one exists. ``R`` is the
-largest with ``K (K + 1) 4^R <= DP_BUDGET`` (the work per step grows about so), at most ``N - 1``: 6 units
-for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5.
+units used so far (``2^R`` states, each step a union of disjoint sets, on bitsets: :func:`disjoint_unions`),
+finds one when one exists. ``R`` is the largest with ``K (K + 1) 4^R <= DP_BUDGET``, at most ``N - 1``: 6
+units for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5. (The
+budget was set for the float programme the bitsets replaced, whose work grew so; a step now costs a tenth
+of that or less, so a larger window would be affordable -- left as it is, since it changes plans.)
 The later units' links enter each group's zh gain by their best allowed path; the current unit's own link
 by the path of the action: for each target the programme finds the longest link it can bring and still end
 covered (:func:`completion_exists`), so the endgame is exact per action. (An earlier version left the own
@@ -87,35 +89,102 @@ def unit_sets(r: int) -> np.ndarray:
     return ((np.arange(2 ** r)[:, None] >> np.arange(r)) & 1).astype(np.float32)
 
 
+def over_sets(x: chex.Array, combine, empty) -> chex.Array:
+    """``x [R, ...]`` per unit, combined (``combine``, an associative elementwise function, ``empty`` its
+    identity) over each of the ``2^R`` sets of units in :func:`unit_sets`' order: ``[2^R, ...]``. By doubling,
+    unit by unit (no ``[2^R, R, ...]`` table to reduce).
+
+    Example:
+        >>> over_sets(jnp.array([1.0, 2.0]), jnp.add, 0.0).tolist()  # {}, {0}, {1}, {0, 1}
+        [0.0, 1.0, 2.0, 3.0]
+    """
+    table = jnp.full((1, *x.shape[1:]), empty, x.dtype)
+    for u in range(x.shape[0]):  # sets holding unit u follow those without it
+        table = jnp.concatenate([table, combine(table, x[u])])
+    return table
+
+
+WORD = 32  # sets per word of a family's bitset
+
+
+def _words(r: int) -> tuple[int, int]:
+    """``(W, per)``: a family of sets of ``r`` units is ``W`` uint32 words of ``per`` sets each."""
+    per = min(2 ** r, WORD)
+    return 2 ** r // per, per
+
+
+def pack_sets(member: chex.Array) -> chex.Array:
+    """A family of sets of ``R`` units as a bitset: ``member [..., 2^R]`` bool -> ``[..., W]`` uint32 (set ``S``
+    is bit ``S % 32`` of word ``S // 32``; :func:`_words`)."""
+    w, per = _words(int(np.log2(member.shape[-1])))
+    bits = member.reshape(*member.shape[:-1], w, per).astype(jnp.uint32) << jnp.arange(per, dtype=jnp.uint32)
+    return jnp.sum(bits, -1, dtype=jnp.uint32)  # distinct bits: the sum is their union
+
+
+def unpack_sets(words: chex.Array, r: int) -> chex.Array:
+    """:func:`pack_sets`' inverse: ``[..., W]`` uint32 -> ``[..., 2^r]`` bool."""
+    _, per = _words(r)
+    bits = (words[..., None] >> jnp.arange(per, dtype=jnp.uint32)) & jnp.uint32(1)
+    return bits.reshape(*words.shape[:-1], 2 ** r).astype(bool)
+
+
 @functools.lru_cache(maxsize=None)
-def _transforms(r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Static tables over the ``2^r`` sets: ``zeta [2^r, 2^r]`` (``x @ zeta`` sums ``x`` over the parts of each
-    set), its inverse ``moebius``, and ``rank [r + 1, 2^r]`` (one-hot set size)."""
-    members = unit_sets(r)
-    ids = np.arange(2 ** r)
-    zeta = ((ids[:, None] & ids[None, :]) == ids[:, None]).astype(np.float32)  # [T, S]: T part of S
-    size = members.sum(-1).astype(np.int64)
-    moebius = zeta * (-1.0) ** (size[None, :] - size[:, None])
-    rank = (size == np.arange(r + 1)[:, None]).astype(np.float32)
-    return zeta, moebius.astype(np.float32), rank
+def _apart(per: int) -> np.ndarray:
+    """``[per]`` uint32: for each ``u``, the bits ``s < per`` of a word with ``s & u == 0``."""
+    s = np.arange(per)
+    return ((((s[None, :] & s[:, None]) == 0) << s[None, :]).sum(-1)).astype(np.uint32)
+
+
+def _or_words(x: chex.Array, axis: int) -> chex.Array:
+    return jax.lax.reduce(x, np.uint32(0), jax.lax.bitwise_or, (axis % x.ndim,))
 
 
 def disjoint_unions(f: chex.Array, g: chex.Array) -> chex.Array:
-    """``h[S] = sum over splits of S into disjoint T and S - T of f[T] g[S - T]`` (subset convolution), over the
-    last axis ``[..., 2^R]``; ``f`` and ``g`` broadcast. By ranked subset sums: a few small matrix products
-    (XLA's CPU gathers, and many small operations, were most of the guard's time).
+    """The family of sets ``T | U`` over the disjoint ``T`` of ``f`` and ``U`` of ``g`` (the existence version of
+    subset convolution): ``f [..., W]`` a bitset (:func:`pack_sets`), ``g [..., 2^R]`` bool; they broadcast.
+
+    By word-wide shifts: a set ``U = 32 c + u`` moves each set ``32 w + s`` of ``f`` with ``w & c == 0`` and
+    ``s & u == 0`` to ``32 (w | c) + (s | u)``, that is the bits ``_apart[u]`` of word ``w``, shifted by ``u``, to
+    word ``w | c``. About ``2^R W`` integer operations per family, where the float subset convolution by ranked
+    matrix products it replaced took ``(R + 1) 4^R`` multiply-adds (the guard's main cost).
 
     Example:
-        >>> # sets of two units {}, {0}, {1}, {0, 1}: f = "used so far", g = "the next target is covered by"
-        >>> disjoint_unions(jnp.array([1.0, 1.0, 0.0, 0.0]), jnp.array([0.0, 0.0, 1.0, 1.0])).tolist()
-        [0.0, 0.0, 1.0, 2.0]
+        >>> # sets of two units {}, {0}, {1}, {0, 1}: f = {{}, {0}}, g = {{1}, {0, 1}}
+        >>> f = pack_sets(jnp.array([True, True, False, False]))
+        >>> unpack_sets(disjoint_unions(f, jnp.array([False, False, True, True])), 2).tolist()
+        [False, False, True, True]
     """
-    r = int(np.log2(f.shape[-1]))
-    zeta, moebius, rank = (jnp.asarray(x) for x in _transforms(r))
-    fz = (f[..., None, :] * rank) @ zeta  # [..., R + 1, 2^R] ranked subset sums
-    gz = (g[..., None, :] * rank) @ zeta
-    hz = jnp.stack([sum(fz[..., i, :] * gz[..., k - i, :] for i in range(k + 1)) for k in range(r + 1)], -2)
-    return jnp.sum((hz @ moebius) * rank, -2)
+    w, per = _words(int(np.log2(g.shape[-1])))
+    shifts = jnp.arange(per, dtype=jnp.uint32)
+    apart = jnp.asarray(_apart(per))
+    out = [None] * w
+    for c in range(w):
+        moved = (f[..., None, :] & apart[:, None]) << shifts[:, None]  # [..., per (u), W]
+        moved = _or_words(jnp.where(g[..., c * per:(c + 1) * per, None], moved, jnp.uint32(0)), -2)
+        for word in range(w):
+            if word & c == 0:
+                out[word | c] = moved[..., word] if out[word | c] is None else out[word | c] | moved[..., word]
+    return jnp.stack(out, -1)
+
+
+def subset_closure(f: chex.Array, r: int) -> chex.Array:
+    """The family of the sets that hold some set of ``f`` (``[..., W]`` bitsets of sets of ``r`` units): ``r``
+    rounds of "add unit ``b``" to every set without it.
+
+    Example:
+        >>> unpack_sets(subset_closure(pack_sets(jnp.array([False, True, False, False])), 2), 2).tolist()
+        [False, True, False, True]
+    """
+    w, per = _words(r)
+    words = [f[..., i] for i in range(w)]
+    for b in range(r):
+        if 1 << b < per:  # within a word
+            clear = np.uint32(sum(1 << s for s in range(per) if not s >> b & 1))
+            words = [x | ((x & clear) << np.uint32(1 << b)) for x in words]
+        else:  # across words
+            d = (1 << b) // per
+            words = [x | words[i - d] if i & d else x for i, x in enumerate(words)]
+    return jnp.stack(words, -1)
 
 
 def _gain_bound(p: Params, hq, zh, webmax, join, unit_type):
@@ -124,6 +193,30 @@ def _gain_bound(p: Params, hq, zh, webmax, join, unit_type):
     hq_more = jnp.einsum("onk,n->ok", joinf, (unit_type == HQ).astype(jnp.float32))
     zh_more = jnp.einsum("onk,n->ok", joinf, (unit_type == ZH).astype(jnp.float32))
     return 1.0 + p.hq_gain * (hq + hq_more) + p.zh_gain * (1.0 - webmax) * (zh + zh_more)
+
+
+def fewest_helpers(p: Params, need: chex.Array, join: chex.Array, unit_type: chex.Array) -> chex.Array:
+    """The fewest of the units that can join each target whose raw firepower reaches ``need``, largest first:
+    ``[O, K]`` (``need [O, K]``, ``join [O, N, K]``, ``unit_type [N]``); ``N + 1`` where all of them fall short.
+
+    The same as ``1 + #{m : the m largest fall short}`` over the units sorted by firepower, but a unit's ``Z`` is
+    its type's ``atk`` (MODEL.md), so it counts by type, largest first: a sort and a cumulative sum over the
+    units (on XLA's CPU a sort network and an ``N^2`` window sum) were most of the guard's time on s5. Where
+    a count is an integer only within float rounding it takes the smaller (the count condition stays sound).
+    """
+    n = join.shape[1]
+    types = len(p.atk)
+    of_type = jnp.einsum("onk,nt->otk", join.astype(jnp.float32),
+                         (unit_type[:, None] == jnp.arange(types)).astype(jnp.float32))  # [O, T, K] (a product)
+    fewest, total, counted = jnp.ones(need.shape), jnp.zeros(need.shape), jnp.zeros(need.shape)
+    for t in sorted(range(types), key=lambda t: -p.atk[t]):
+        if not p.atk[t] > 0:
+            continue  # units without firepower come last, with the units that cannot join
+        units = of_type[:, t]  # [O, K]
+        # Of this type's units, the j-th leaves the sum short while total + j atk < need.
+        fewest = fewest + jnp.clip(jnp.ceil((need - total) / p.atk[t] - 1e-4) - 1.0, 0.0, units)
+        total, counted = total + units * p.atk[t], counted + units
+    return fewest + jnp.where(total < need, n - counted, 0.0)
 
 
 def conditions_hold(p: Params, zs, raw, hq, zh, webmax, short, join, Z, unit_type) -> chex.Array:
@@ -141,16 +234,22 @@ def conditions_hold(p: Params, zs, raw, hq, zh, webmax, short, join, Z, unit_typ
     gain = _gain_bound(p, hq, zh, webmax, join, unit_type)
     lack = jnp.where(short, jnp.maximum(0.0, p.z_min * zs / gain - raw), 0.0)  # [O, K] raw firepower lacking
     room_ok = jnp.all(lack <= p.z_max * zs - raw + 1e-6 * zs, -1)  # [O]
-    # The fewest units that can make up each short target's lack: its largest possible helpers first.
-    largest = -jnp.sort(-jnp.where(join, Z[None, :, None], 0.0), axis=1)  # [O, N, K]
-    fewest = jnp.sum(jnp.cumsum(largest, 1) < (lack - 1e-6 * zs)[:, None, :], 1) + 1.0
+    fewest = fewest_helpers(p, lack - 1e-6 * zs, join, unit_type)
     units = jnp.where(short, jnp.where(lack > 0, fewest, 1.0), 0.0)  # [O, K] more units each target needs
 
-    sub = jnp.asarray(subsets(zs.shape[-1]))  # [P, K]
+    k = zs.shape[-1]
+    sub = jnp.asarray(subsets(k))  # [P, K]
     active = jnp.einsum("pk,ok->op", sub, 1.0 - short.astype(jnp.float32)) == 0  # [O, P] subsets of S
-    helpers = (jnp.einsum("pk,onk->opn", sub, join.astype(jnp.float32)) > 0).astype(jnp.float32)  # [O, P, N]
-    count_ok = helpers.sum(-1) >= jnp.einsum("pk,ok->op", sub, units)
-    force_ok = jnp.einsum("pk,ok->op", sub, lack) <= jnp.einsum("opn,n->op", helpers, Z) + 1e-6 * jnp.sum(zs)
+    joinf = join.astype(jnp.float32)
+    if k <= ALL_SUBSETS_UP_TO:  # the units that can join one of the subset's targets: [O, P, N]
+        helpers = (jnp.einsum("pk,onk->opn", sub, joinf) > 0).astype(jnp.float32)
+        n_help, z_help = jnp.einsum("opn,n->op", helpers, jnp.ones_like(Z)), jnp.einsum("opn,n->op", helpers, Z)
+    else:  # the single targets, then all of them (subsets' rows): no [O, P, N] table
+        anyone = jnp.any(join, -1).astype(jnp.float32)  # [O, N]
+        n_help = jnp.concatenate([jnp.einsum("onk,n->ok", joinf, jnp.ones_like(Z)), anyone.sum(-1, keepdims=True)], -1)
+        z_help = jnp.concatenate([jnp.einsum("onk,n->ok", joinf, Z), (anyone @ Z)[:, None]], -1)
+    count_ok = n_help >= jnp.einsum("pk,ok->op", sub, units)
+    force_ok = jnp.einsum("pk,ok->op", sub, lack) <= z_help + 1e-6 * jnp.sum(zs)
     return room_ok & jnp.all(~active | (count_ok & force_ok), -1)
 
 
@@ -171,18 +270,19 @@ def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z
     feasible when ``w <= max T_S`` over the sets ``S`` that leave enough units to cover every other target.
     """
     r, k = join.shape
-    members = jnp.asarray(unit_sets(r))
-    raw_s, hq_s, zh_s = (members @ jnp.stack([Z, (unit_type == HQ).astype(jnp.float32),
-                                              (unit_type == ZH).astype(jnp.float32)], -1)).T  # each [2^R]
-    fits = members @ (1.0 - join.astype(jnp.float32)) == 0  # [2^R, K] every unit of the set can join t
-    web_set = jnp.maximum(webmax, jnp.max(members[:, :, None] * web, 1, initial=0.0))  # [2^R, K] (R = 0: none)
+    # Per set of units (:func:`unit_sets`' order): raw firepower, hq and zh counts [2^R]; whether every unit of
+    # it can join t, and the longest least-web link among them [2^R, K] (0 for the empty set).
+    raw_s, hq_s, zh_s = over_sets(jnp.stack([Z, (unit_type == HQ).astype(jnp.float32),
+                                             (unit_type == ZH).astype(jnp.float32)], -1), jnp.add, 0.0).T
+    fits = over_sets(join, jnp.logical_and, True)
+    web_set = jnp.maximum(webmax, over_sets(web, jnp.maximum, 0.0))
     empty = jnp.arange(2 ** r)[:, None] == 0
 
     # Without the current unit: does the set, added to t's group, cover t within z_max?
     rf = raw + raw_s[:, None]
     gain = 1.0 + p.hq_gain * (hq + hq_s[:, None]) + p.zh_gain * (1.0 - web_set) * (zh + zh_s[:, None])
     ok = ((p.z_min * zs - rf * gain) / zs <= 1e-5) & (rf <= p.z_max * zs + 1e-6)
-    without = (fits & jnp.where(tm, ok, empty)).astype(jnp.float32)  # [2^R, K]; a padded target takes no units
+    without = fits & jnp.where(tm, ok, empty)  # [2^R, K]; a padded target takes no units
 
     # With it: the threshold T_S on the group's longest link (+inf where no zh gain is involved).
     rf = raw + unit[0] + raw_s[:, None]
@@ -192,14 +292,19 @@ def completion_exists(p: Params, zs, tm, raw, hq, zh, webmax, unit, join, web, Z
     usable = fits & tm & (rf <= p.z_max * zs + 1e-6) & (web_set <= limit)
     limit = jnp.where(usable, limit, -jnp.inf)  # [2^R, K]
 
-    # reach[0]: the sets of units that cover every target; reach[1 + j]: every target but j.
-    reach = jnp.zeros((1 + k, 2 ** r)).at[:, 0].set(1.0)
+    # Bitsets of the sets of units that can cover targets 0..t-1 (before[t]) and t+1..K-1 (after[t + 1]), each
+    # target by a part of its own; every target but j: before[j] and after[j + 1] on disjoint parts (3K unions
+    # of one family, where a programme per left-out target takes K (K + 1)).
+    w = _words(r)[0]
+    empty_family = jnp.zeros((w,), jnp.uint32).at[0].set(1)  # {{}}
+    before, after = [empty_family], [empty_family]
     for t in range(k):  # K is static and small
-        moved = disjoint_unions(reach, without[:, t])
-        reach = (moved.at[1 + t].set(reach[1 + t]) > 0.5).astype(jnp.float32)
-    zeta = jnp.asarray(_transforms(r)[0])
-    rest = (reach[1:] @ zeta)[:, ::-1] > 0.5  # [K, 2^R]: some subset of the units outside S covers the others
-    return jnp.any(reach[0] > 0), jnp.max(jnp.where(rest.T, limit, -jnp.inf), 0)
+        before.append(disjoint_unions(before[-1], without[:, t]))
+        after.insert(0, disjoint_unions(after[0], without[:, k - 1 - t]))
+    all_but = disjoint_unions(jnp.stack(before[:k]), unpack_sets(jnp.stack(after[1:]), r))  # [K, W]
+    # rest[j, S]: some set of the units outside S covers every target but j (the closure at S's complement).
+    rest = unpack_sets(subset_closure(all_but, r), r)[:, ::-1]  # [K, 2^R]
+    return jnp.any(before[k] != 0), jnp.max(jnp.where(rest.T, limit, -jnp.inf), 0)
 
 
 def constructive_completion(p: Params, zs, raw, hq, short, join, Z, unit_type) -> chex.Array:

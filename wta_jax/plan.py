@@ -22,7 +22,7 @@ import numpy as np
 from flax import serialization
 
 from wta_jax.env import EnvData
-from wta_jax.guard import step_segments
+from wta_jax.guard import has_open_steps, step_segments
 from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
@@ -161,7 +161,8 @@ def rollout_policy(policy: Policy, p: Params, data: EnvData, index: chex.Array, 
 def greedy_batch(policy_cfg: CommonConfig, p: Params, params, data: EnvData, index, guard: bool,
                  segmented: bool | None = None):
     """Greedy plans ``target, path [B, N]`` of scenarios ``index [B]`` and whether each is feasible ``[B]``;
-    ``guard``: the cover guard on every episode (:func:`plan_set` applies it only where it changes a plan);
+    ``guard``: the cover guard on every episode (:func:`plan_set` re-runs with it only the plans that end
+    infeasible, where the episode has steps before the guard's exact endgame);
     ``segmented``: as :func:`rollout_policy`'s."""
     t, q = rollout_policy(Policy(policy_cfg, params), p, data, index, jax.random.PRNGKey(0), greedy=True,
                           guard=guard, segmented=segmented)
@@ -301,7 +302,8 @@ def padded_size(n: int) -> int:
 
 def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray, target: np.ndarray,
                     path: np.ndarray, feasible: np.ndarray, batch: int = PLAN_BATCH) -> None:
-    """Replace, in place, the infeasible greedy plans by guarded greedy plans.
+    """Replace, in place, the infeasible greedy plans by guarded greedy plans (:func:`plan_set` does so where
+    the episode has steps before the guard's exact endgame: s2, s4, s5).
 
     Where the whole episode is the guard's exact endgame (s1, s3) this is the same as guarding every episode:
     the guard is sound, so along a plan that ends feasible it never dropped the action the policy took, and
@@ -364,7 +366,8 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
 
     ``guard`` (default): greedy plans never take an action after which no feasible plan remains
     (:mod:`wta_jax.guard`; exact for s1, so every s1 greedy plan is feasible), and in longer episodes prefer
-    those after which a covering completion is certain. Sampled rollouts are not
+    those after which a covering completion is certain; there only the plans that end infeasible are re-run
+    with it, so a plan the policy made feasible on its own stays as it is. Sampled rollouts are not
     guarded (their best already includes the guarded greedy plan).
 
     ``starts > 1`` (multi-start): also greedy plans in ``starts - 1`` other unit orders per scenario
@@ -403,12 +406,15 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                          f"plan takes the best legal action by Q); plan it greedily, with --starts for more plans")
     key = jax.random.PRNGKey(0) if key is None else key
     s = data.num_scenarios
-    # Greedy plans of the whole set, then one guarded re-run of all those that ended infeasible (in batches of
-    # their own, not one small call per rollout batch).
-    greedy = [greedy_batch(policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)), False)
-              for start in range(0, s, batch)]
+    # Greedy plans of the whole set. Where every step is the guard's exact endgame (s1, s3) the guard runs on
+    # every episode: the same plans as re-running those that end infeasible (_guarded_greedy), and now that the
+    # guard costs a fraction of an episode, less time than re-running the quarter to half of them a trained
+    # policy ends infeasible. Else one guarded re-run of those (in batches of their own).
+    everywhere = guard and not has_open_steps(data.scen.unit_type.shape[1], data.scen.target_fp.shape[1])
+    greedy = [greedy_batch(policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)),
+                           everywhere) for start in range(0, s, batch)]
     target, path, ok = (np.concatenate([np.asarray(part) for part in parts]) for parts in zip(*greedy))
-    if guard:
+    if guard and not everywhere:
         _guarded_greedy(policy, p, data, np.arange(s), target, path, ok, batch)
     batch = max(1, batch // max(samples + starts - 1, 1))
     ts, qs = [], []
