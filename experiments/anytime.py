@@ -177,7 +177,25 @@ def run_family(family: str, count: int, seed: int, budget: dict, folder: str, ta
                             "ms_per_scenario": 1000 * (time.perf_counter() - t0) / data.num_scenarios,
                             "J": np.asarray(f.J, float).tolist(), "feasible": np.asarray(f.feasible).tolist()})
         atomic_write_text(path, json.dumps(doc) + "\n")
+    ordered = in_listed_order(doc["rows"], [(name, label) for name, label, _, _ in listed])
+    if ordered != doc["rows"]:  # re-planned rows were appended: back in the methods' order
+        doc["rows"] = ordered
+        atomic_write_text(path, json.dumps(doc) + "\n")
     return summarise(doc, exact_ok)
+
+
+def in_listed_order(rows: list[dict], listed: list[tuple]) -> list[dict]:
+    """``rows`` in the order of their ``(method, budget)`` in ``listed``; rows not in it (the reference) last, in
+    their own order.
+
+    Example:
+        >>> rows = [{"method": "b", "budget": "-"}, {"method": "reference", "budget": "x"},
+        ...         {"method": "a", "budget": "-"}]
+        >>> [r["method"] for r in in_listed_order(rows, [("a", "-"), ("b", "-")])]
+        ['a', 'b', 'reference']
+    """
+    rank = {key: i for i, key in enumerate(listed)}
+    return sorted(rows, key=lambda r: rank.get((r["method"], r["budget"]), len(rank)))
 
 
 def summarise(doc: dict, exact_ok: bool, best_known=None) -> dict:

@@ -327,3 +327,14 @@ def test_anytime_compare_puts_policies_side_by_side_against_the_best_either_foun
     assert cells[2] == "0.50 / 100.0% / 0.000 %"  # shipped: 1.0 / 1.0 and 1.5 / 1.5
     assert cells[3] == "0.50 / 50.0% / 20.000 %"  # other: 1.2 / 1.0, the infeasible one left out
     assert "## s5" not in text  # no runs of s5: no section
+
+
+def test_anytime_rows_come_back_in_the_methods_order():
+    # Re-planned rows are appended to a family's file; the file (and so anytime.md) lists them in methods() order.
+    from experiments import anytime
+
+    listed = [(name, label) for name, label, _, _ in anytime.methods(anytime.LARGE, exact_ok=False)]
+    rows = [{"method": m, "budget": b} for m, b in reversed(listed)] + [{"method": "reference", "budget": "x"}]
+    rows.insert(0, rows.pop())  # the reference first
+    ordered = anytime.in_listed_order(rows, listed)
+    assert [(r["method"], r["budget"]) for r in ordered] == listed + [("reference", "x")]

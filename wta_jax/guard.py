@@ -17,7 +17,8 @@ units used so far (``2^R`` states, each step a union of disjoint sets, on bitset
 finds one when one exists. ``R`` is the largest with ``K (K + 1) 4^R <= DP_BUDGET``, at most ``N - 1``: 6
 units for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5. (The
 budget was set for the float programme the bitsets replaced, whose work grew so; a step now costs a tenth
-of that or less, so a larger window would be affordable -- left as it is, since it changes plans.)
+of that or less. Budgets 4x and 16x larger gave the shipped policy's held-out s2, s4, s5 greedy plans the
+same gaps and feasibility: left as it is.)
 The later units' links enter each group's zh gain by their best allowed path; the current unit's own link
 by the path of the action: for each target the programme finds the longest link it can bring and still end
 covered (:func:`completion_exists`), so the endgame is exact per action. (An earlier version left the own
