@@ -12,7 +12,7 @@ import pytest
 from reference import random_scenario_arrays, stack
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax import guard
-from wta_jax.guard import disjoint_unions, endgame_units, subsets, unit_sets
+from wta_jax.guard import disjoint_unions, endgame_units, over_sets, subsets
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import HQ, ZH, Params
 from wta_jax.plan import SEGMENTED_FROM, Policy, greedy_batch, plan_set
@@ -123,7 +123,9 @@ def test_guard_tables():
     assert [endgame_units(10, 6), endgame_units(20, 10), endgame_units(50, 20)] == [7, 6, 5]  # s2, s4, s5
     chex.assert_shape(subsets(4), (15, 4))
     chex.assert_shape(subsets(12), (13, 12))  # single targets and the whole set
-    assert unit_sets(3)[5].tolist() == [1, 0, 1]  # set 5 = units 0 and 2
+    members = over_sets(jnp.eye(3, dtype=bool), jnp.logical_or, False)  # [8, 3]: which units each set holds
+    assert members[5].tolist() == [True, False, True]  # set 5 = units 0 and 2
+    assert over_sets(jnp.array([1.0, 2.0, 4.0]), jnp.add, 0.0).tolist() == list(range(8))  # set S sums to S
     # Static steps: the endgame's window, and the runs of steps a guarded rollout scans with one window.
     assert [guard.step_window(7, 4, m) for m in (None, 6, 3, 0)] == [6, 6, 3, 0]
     assert guard.step_window(10, 6, 8) is None and guard.step_window(10, 6, 7) == 7  # s2: steps 0-1 come before
