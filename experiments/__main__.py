@@ -1,46 +1,80 @@
-"""The paper's experiments (section 6), one subcommand per artefact; each skips the training runs it finds.
+"""The runner of the experiments: ``python -m experiments NAME [ARGS]`` runs one (``NAME --help``: its options);
+``python -m experiments`` lists them. Each also runs as its module, ``python -m experiments.paper.curves ARGS``
+or ``python -m experiments.studies.baselines ARGS``.
 
-    python -m experiments all --budget full      # the whole suite (resumable: rerun after an interruption)
-    python -m experiments curves --families s1   # Figs 5-7 (comparison); --figure ablation: Figs 8-10
-    python -m experiments table3                 # Table 3 (held-out s1 plans of every method)
-    python -m experiments timing                 # Tables 4-5 (solve time and CPU utilisation vs paths per pair)
-    python -m experiments weights                # Figs 11-14 (cost weights)
-    python -m experiments plasticity             # the task-switch study of NPE's plasticity claim
-    python -m experiments report                 # experiments/REPORT.md from the results on disk
-
-Every subcommand takes ``--budget quick|full`` (see :mod:`experiments.suite`); ``all`` runs them in the order
-above. ``experiments/REPORT.md`` sets the results beside the paper's.
+The paper's (section 6) take ``--budget quick|full`` (see :mod:`experiments.paper.suite`) and skip the training
+runs they find; ``all`` runs them in the table's order, then ``report`` (not at ``--budget quick``).
+``experiments/REPORT.md`` sets their results beside the paper's.
 """
 from __future__ import annotations
 
-import os
+import importlib
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# name -> (module, arguments put first, what it makes). Fixed: a new experiment is one line here.
+PAPER = {
+    "curves": ("experiments.paper.curves", (), "Figs 5-7: the RL algorithms' learning curves"),
+    "ablation": ("experiments.paper.curves", ("--figure", "ablation"), "Figs 8-10: the ablation's learning curves "
+                 "(EHR, NPE; = curves --figure ablation)"),
+    "table3": ("experiments.paper.table3", (), "Table 3: every method's plans of held-out s1 scenarios"),
+    "timing": ("experiments.paper.solve_time", (), "Tables 4-5: solve time and CPU utilisation against paths per "
+                                                   "pair"),
+    "weights": ("experiments.paper.cost_weights", (), "Figs 11-14: the cost weights"),
+    "plasticity": ("experiments.studies.plasticity", (), "the task-switch study of NPE's plasticity claim"),
+    "report": ("experiments.paper.report", (), "experiments/REPORT.md from the results on disk"),
+}
+STUDIES = {
+    "baselines": ("experiments.studies.baselines", (), "the RL baselines beside GSPPO at equal env steps"),
+    "tune-baselines": ("experiments.studies.tune_baselines", (), "the baselines' hyperparameter grids, on a "
+                                                                 "validation set"),
+    "anytime": ("experiments.studies.anytime", (), "mean gap against time per scenario, every planner, s1-s5"),
+    "imitation": ("experiments.studies.imitation", (), "cloning exact plans, and DAgger (how the shipped policy "
+                                                       "was made)"),
+    "policy-sizes": ("experiments.studies.policy_sizes", (), "policies side by side on every size and map"),
+    "best-of-64": ("experiments.studies.best_of_64", (), "64 rollouts split between unit orders and samples"),
+    "evaluate-policy": ("experiments.studies.evaluate_policy", (), "one policy's held-out evaluation"),
+}
+COMMANDS = {**PAPER, **STUDIES}
+ALL = ("curves", "ablation", "table3", "timing", "weights", "plasticity")  # what `all` runs, then `report`
+
+
+def table() -> str:
+    """The names, what each makes and the module that makes it."""
+    width = max(map(len, (*COMMANDS, "all")))
+    lines = ["python -m experiments NAME [ARGS]   (NAME --help: its options; each also runs as python -m MODULE)", "",
+             "the paper:"]
+    lines += [f"  {name:{width}}  {what} ({module})" for name, (module, _, what) in PAPER.items()]
+    lines.append(f"  {'all':{width}}  {', '.join(ALL)}, then report")
+    lines += ["", "studies:"]
+    lines += [f"  {name:{width}}  {what} ({module})" for name, (module, _, what) in STUDIES.items()]
+    return "\n".join(lines)
+
+
+def run(name: str, args: list[str]) -> int:
+    """Run one experiment's ``main`` with ``args`` (after the table's own arguments for it)."""
+    module, first, _ = COMMANDS[name]
+    sys.argv[0] = f"python -m experiments {name}"  # what its --help calls it
+    out = importlib.import_module(module).main([*first, *args])
+    return out if isinstance(out, int) else 0
 
 
 def main(argv=None) -> int:
-    import importlib
-
-    def script(module: str, *first: str):
-        return lambda rest: importlib.import_module(f"experiments.{module}").main([*first, *rest])
-
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"curves": script("curves"), "ablation": script("curves", "--figure", "ablation"),
-                "table3": script("table3"), "timing": script("solve_time"), "weights": script("cost_weights"),
-                "plasticity": script("plasticity"), "report": script("report")}
-    if not argv or argv[0] not in (*commands, "all"):
-        print(__doc__)
-        return 2
-    name, rest = argv[0], argv[1:]
-    if name != "all":
-        commands[name](rest)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(table())
         return 0
-    for step in ("curves", "ablation", "table3", "timing", "weights", "plasticity"):
+    name, rest = argv[0], argv[1:]
+    if name not in (*COMMANDS, "all"):
+        print(table(), file=sys.stderr)
+        print(f"\nunknown experiment {name!r}", file=sys.stderr)
+        return 2
+    if name != "all":
+        return run(name, rest)
+    for step in ALL:
         print(f"== python -m experiments {step} {' '.join(rest)}", flush=True)
-        commands[step](rest)
+        run(step, rest)
     if "quick" not in rest:
-        commands["report"]([])
+        run("report", [])
     return 0
 
 

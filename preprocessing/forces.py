@@ -6,13 +6,13 @@ The file (see ``examples/forces_helsinki.json`` and the README) lists our units 
       "coordinates": "lonlat",          # or "metres": the map's projected metres (default)
       "day": 1,                         # 1 day, 0 night (default 1)
       "paths_per_pair": 20,             # candidate paths per unit-target pair, L (default 20)
-      "params": {"beta": [0.25, 0.25, 0.25, 0.25]},   # optional: model constants of MODEL.md section 1
+      "params": {"beta": [0.25, 0.25, 0.25, 0.25]},   # optional: model constants of docs/model.md section 1
       "units":   [{"id": "cmd", "type": "zh", "position": [24.9445, 60.1702]}, ...],
       "targets": [{"id": "T1", "position": [24.9470, 60.1745], "firepower": 4.5}, ...]
     }
 
 Unit types are ``zh`` (command), ``hq`` (logistics), ``zj`` (armored), ``bz`` (support), their long names, or
-``0..3``. MODEL.md's constants are per type, not per unit, so a unit entry takes no other keys; a change of a
+``0..3``. The model's constants are per type, not per unit, so a unit entry takes no other keys; a change of a
 constant goes into ``params`` and holds for every unit. Every error names the entry at fault
 (``units[2] 'alpha': ...``); an unknown key is an error too (a typo would otherwise be ignored silently).
 
@@ -30,9 +30,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from preprocessing.errors import PrepError
-from preprocessing.fileio import read_json
-from preprocessing.projection import projection_of
+from .errors import PrepError
+from .fileio import read_json
+from .projection import projection_of
 
 TYPE_CODES = {"zh": 0, "command": 0, "hq": 1, "logistics": 1, "zj": 2, "armored": 2, "armoured": 2, "bz": 3,
               "support": 3}
@@ -59,7 +59,7 @@ class Forces:
     target_fp: np.ndarray  # [K] Zs
     day: int
     paths: int  # L
-    params: dict[str, Any]  # overrides of the model constants (names of MODEL.md section 1)
+    params: dict[str, Any]  # overrides of the model constants (names of docs/model.md section 1)
     coordinates: str  # how the file gave the positions
 
 
@@ -231,12 +231,12 @@ def read_forces(path: str, ctx, params: Mapping[str, Any]) -> Forces:
 
 
 def forces_set(ctx, forces: Forces, params: Mapping[str, Any], source: str = "") -> dict[str, np.ndarray]:
-    """The one-scenario set (MODEL.md section 7) of ``forces``, with the ids as ``unit_ids`` / ``target_ids``.
+    """The one-scenario set (docs/model.md section 7) of ``forces``, with the ids as ``unit_ids`` / ``target_ids``.
 
     A unit that cannot reach a target has no path to it (it can only go elsewhere or stay in reserve); a target
     that no unit reaches is an error, as is a unit or target inside a building or too close to one.
     """
-    from preprocessing.scenarios import build_scenario, provenance, stack_scenarios
+    from .scenarios import build_scenario, provenance, stack_scenarios
 
     src = os.path.basename(source) or "FORCES.json"
     scen = build_scenario(ctx, forces.unit_type, forces.unit_pos, forces.target_pos, forces.target_fp, forces.day,

@@ -1,8 +1,8 @@
-"""Critical path points and their connectivity graph (MODEL.md section 2, steps 3-4). Built once per map.
+"""Critical path points and their connectivity graph (docs/model.md section 2, steps 3-4). Built once per map.
 
 * Critical points: contours of the dilated obstacles (``cv2.findContours``, chain code), simplified by
   Douglas-Peucker (``cv2.approxPolyDP``, epsilon 1 px); each convex corner is pushed into free space along its
-  bisector, by **two** pixels where that pixel is free (else 1.5, else 1). MODEL.md says one pixel; with one,
+  bisector, by **two** pixels where that pixel is free (else 1.5, else 1). With one pixel,
   segments that graze a corner at a shallow angle round onto the corner's own obstacle pixels, the graph
   misses such routes, and on the Zug map 5 of 49 random pairs came out longer than an 8-connected grid path
   (up to 62.7 m longer); with two, none of them. Concave corners cannot lie on a shortest path and are dropped.
@@ -23,7 +23,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
-from preprocessing.raster import MapRaster
+from .raster import MapRaster
 
 _STRIDE = 8  # coarse pass of the segment test: every 8th sample (a subset of the exact samples)
 _BLOCK = 8  # coarse samples per marching step
@@ -37,8 +37,8 @@ def round_half_up(x: np.ndarray) -> np.ndarray:
 def segment_free(free: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Whether each segment ``a[e] -> b[e]`` (pixel coordinates ``(col, row)``) is collision-free.
 
-    Exactly MODEL.md's rule: ``n = max(|dx|, |dy|)`` (rounded up), points ``a + (b - a) * s / n`` for
-    ``s = 0..n`` rounded to pixels, all of them free. Off-raster points are walls.
+    Exactly the model's rule (docs/model.md section 2): ``n = max(|dx|, |dy|)`` (rounded up), points
+    ``a + (b - a) * s / n`` for ``s = 0..n`` rounded to pixels, all of them free. Off-raster points are walls.
 
     The test marches all segments together in blocks of coarse samples (every ``_STRIDE``-th exact sample) and
     drops a segment at its first blocked sample, then checks the survivors at every sample. Both passes use only
@@ -116,7 +116,7 @@ def critical_points(motion_free: np.ndarray, epsilon_px: float = 1.0,
     """Convex corners of the dilated obstacles, pushed into free space: ``[M, 2]`` int ``(col, row)``.
 
     Each corner moves ``pushes[0]`` pixels along its bisector, or the next of ``pushes`` where that pixel is not
-    free (see the module docstring for why the default starts at two pixels, not MODEL.md's one).
+    free (see the module docstring for why the default starts at two pixels, not one).
     """
     obstacle = (~motion_free).astype(np.uint8)
     contours, _ = cv2.findContours(obstacle, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)

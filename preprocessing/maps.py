@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from preprocessing.errors import MapError
-from preprocessing.projection import _wkt_linear_unit, lonlat_to_utm
+from .errors import MapError
+from .projection import _wkt_linear_unit, lonlat_to_utm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +36,7 @@ class Footprints:
 
     @property
     def extent_m(self) -> float:
-        """The longer side of the footprints' bounding box (MODEL.md section 6)."""
+        """The longer side of the footprints' bounding box (docs/model.md section 6)."""
         x0, y0, x1, y1 = self.bbox
         return max(x1 - x0, y1 - y0)
 

@@ -1,4 +1,4 @@
-"""Shortest and distinct alternative paths between units and targets (MODEL.md section 2, steps 4-5).
+"""Shortest and distinct alternative paths between units and targets (docs/model.md section 2, steps 4-5).
 
 Algorithm (one scenario):
 
@@ -23,10 +23,10 @@ import dataclasses
 
 import numpy as np
 
-from preprocessing.errors import UnreachableError
+from .errors import UnreachableError
 import cv2
 
-from preprocessing.graph import MapGraph, round_half_up, segment_free, visible_from
+from .graph import MapGraph, round_half_up, segment_free, visible_from
 
 N_DISTINCT_SAMPLES = 64
 MAX_CANDIDATES = 400  # via paths examined per pair at most (in order of length)

@@ -11,8 +11,8 @@ import dataclasses
 import cv2
 import numpy as np
 
-from preprocessing.errors import MapError
-from preprocessing.maps import Footprints
+from .errors import MapError
+from .maps import Footprints
 
 MARGIN_M = 20.0  # free border around the footprints' bounding box, so units can pass the outermost buildings
 

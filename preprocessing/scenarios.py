@@ -1,4 +1,4 @@
-"""Scenario families (MODEL.md section 6), building one scenario's tensors, and writing sets (section 7).
+"""Scenario families (docs/model.md section 6), building one scenario's tensors, and writing sets (section 7).
 
 A :class:`MapContext` holds what depends on the map alone (raster layers, corner graph, all-pairs distances);
 it is built once and its graph is cached on disk, keyed by the map's bytes and the constants that shape it.
@@ -24,17 +24,18 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from preprocessing.errors import MapError, PlacementError, PrepError, UnreachableError
-from preprocessing.fileio import atomic_write_bytes
-from preprocessing.graph import MapGraph, all_pairs, build_graph, round_half_up
-from preprocessing.maps import is_raster_path, read_footprints, read_raster_image
-from preprocessing.metrics import path_metrics, viewshed
-from preprocessing.paths import scenario_paths
-from preprocessing.progress import Progress
-from preprocessing.raster import MapRaster, raster_from_footprints, raster_from_image
+from .errors import MapError, PlacementError, PrepError, UnreachableError
+from .fileio import atomic_write_bytes
+from .graph import MapGraph, all_pairs, build_graph, round_half_up
+from .maps import is_raster_path, read_footprints, read_raster_image
+from .metrics import path_metrics, viewshed
+from .paths import scenario_paths
+from .progress import Progress
+from .raster import MapRaster, raster_from_footprints, raster_from_image
 
 GRAPH_CACHE_VERSION = "graph-v2"  # v2: corners pushed two pixels
-DEFAULT_MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "wta_jax", "data", "maps",
+# The bundled map travels in the package's data folder (this folder is installed as wta_jax.preprocessing).
+DEFAULT_MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "maps",
                            "helsinki_kluuvi", "helsinki_kluuvi.shp")
 
 STAGING_RADIUS = 0.15  # of the extent
@@ -252,7 +253,7 @@ def build_scenario(ctx: MapContext, unit_type: np.ndarray, unit_pos: np.ndarray,
 
 # --------------------------------------------------------------------------------------------- drawing
 def greedy_cover(unit_fp: np.ndarray, target_fp: np.ndarray, z_min: float, z_max: float) -> bool:
-    """MODEL.md section 6's check: largest units first, each to the target with the largest remaining need."""
+    """docs/model.md section 6's check: largest units first, each to the target with the largest remaining need."""
     need = z_min * target_fp
     raw = np.zeros_like(target_fp)
     for z in np.sort(unit_fp)[::-1]:
@@ -298,7 +299,7 @@ def _sample_where(rng: np.random.Generator, main: np.ndarray, accept, count: int
 
 def draw_positions(rng: np.random.Generator, ctx: MapContext, n: int, k: int
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Units in a staging disc, targets far from it and apart (MODEL.md section 6).
+    """Units in a staging disc, targets far from it and apart (docs/model.md section 6).
 
     The staging centre is a uniform pixel of the main free component; the units are distinct uniform pixels of
     it within the disc; the targets uniform pixels of it at least ``TARGET_MIN_DIST`` of the extent away, each
@@ -382,6 +383,20 @@ def stack_scenarios(scens: Sequence[dict[str, Any]], num_paths: int) -> dict[str
     return out
 
 
+def jax_started() -> bool:
+    """Whether this process runs JAX's runtime (its backends, and their threads, started). Importing JAX alone
+    starts no thread, so a process that only imported it can still fork workers."""
+    jax = sys.modules.get("jax")
+    if jax is None:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another JAX's internals: assume it started
+        return True
+
+
 def generate_set(ctx: MapContext, family: str, count: int, seed: int, params: Mapping[str, Any],
                  units: int | None = None, targets: int | None = None, paths: int | None = None,
                  day: int | None = None, workers: int = 1, progress: bool = True) -> dict[str, np.ndarray]:
@@ -401,9 +416,9 @@ def generate_set(ctx: MapContext, family: str, count: int, seed: int, params: Ma
     bar = Progress(count, f"prep {family} on {ctx.raster.name}", unit="scen",
                    stream=sys.stderr if progress else None)
     scens: list[dict[str, Any]] = []
-    if workers > 1 and "jax" in sys.modules:
+    if workers > 1 and jax_started():
         # Forking a process whose JAX runtime has started threads can deadlock: stay in this process.
-        print("prep: JAX is loaded in this process; drawing scenarios in one process", file=sys.stderr)
+        print("prep: JAX's runtime has started in this process; drawing scenarios in one process", file=sys.stderr)
         workers = 1
     if workers > 1 and count > 1 and "fork" in mp.get_all_start_methods():
         with mp.get_context("fork").Pool(workers) as pool:

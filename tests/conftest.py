@@ -15,15 +15,15 @@ os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 # programs, the cached optima of sets): JAX writes a compiled program to its cache file in place, so a worker
 # could read another's half-written file.
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    from preprocessing.scenarios import default_cache_dir  # noqa: E402  (imports no JAX)
+    from wta_jax.preprocessing.scenarios import default_cache_dir  # noqa: E402  (imports no JAX)
 
     os.environ["WTA_CACHE_DIR"] = os.path.join(default_cache_dir(), "xdist-" + os.environ["PYTEST_XDIST_WORKER"])
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from preprocessing.raster import Grid, build_layers  # noqa: E402
-from preprocessing.scenarios import context_from_raster, generate_set, load_map  # noqa: E402
+from wta_jax.preprocessing.raster import Grid, build_layers  # noqa: E402
+from wta_jax.preprocessing.scenarios import context_from_raster, generate_set, load_map  # noqa: E402
 from wta_jax.params import Params  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))

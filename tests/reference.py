@@ -1,4 +1,4 @@
-"""The tests' own loop-based NumPy copy of MODEL.md sections 3-4 (the one deliberate second copy)."""
+"""The tests' own loop-based NumPy copy of docs/model.md sections 3-4 (the one deliberate second copy)."""
 from __future__ import annotations
 
 import math
@@ -7,7 +7,7 @@ import numpy as np
 
 
 def reference_cost(sc: dict, p: dict, target, path) -> dict:
-    """Figures of one plan of one scenario, written from MODEL.md line by line with plain loops."""
+    """Figures of one plan of one scenario, written from docs/model.md line by line with plain loops."""
     ut, fp, day = sc["unit_type"], sc["target_fp"], int(sc["day"])
     valid, dis, cong, exposed, danger = sc["path_valid"], sc["dis"], sc["cong"], sc["exposed"], sc["danger"]
     n, k, l = valid.shape

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import shapely.geometry
 
-from preprocessing.projection import TransverseMercator, projection_from_wkt, projection_of
-from preprocessing.scenarios import DEFAULT_MAP, load_map
+from wta_jax.preprocessing.projection import TransverseMercator, projection_from_wkt, projection_of
+from wta_jax.preprocessing.scenarios import DEFAULT_MAP, load_map
 from wta_jax.cli import main as wta_main
 from wta_jax.params import Params
 
@@ -97,7 +97,7 @@ def test_plan_geojson_is_valid_lonlat_and_paths_join_units_to_targets(assigned, 
         end = np.stack(tm.forward(*points[("target", pr["target_id"])]))
         assert np.hypot(e[0] - start[0], n[0] - start[1]) <= res
         assert np.hypot(e[-1] - end[0], n[-1] - end[1]) <= res
-        # The LineString's length in metres is the path's dis (MODEL.md section 2).
+        # The LineString's length in metres is the path's dis (docs/model.md section 2).
         assert np.sum(np.hypot(np.diff(e), np.diff(n))) == pytest.approx(pr["dis_m"], rel=1e-3)
     given = {u["id"]: u["position"] for u in _example()["units"]}
     for uid, ll in given.items():  # units stand where the file put them, to within the map's resolution
@@ -144,7 +144,7 @@ def test_assign_with_a_q_network_turns_its_samples_into_unit_orders(assigned, tm
 
 
 def test_packaged_policy_is_the_shipped_run_and_is_in_the_wheel():
-    from wta_jax.plan import DEFAULT_POLICY
+    from wta_jax.policy import DEFAULT_POLICY
 
     with open(DEFAULT_POLICY, "rb") as a, open(os.path.join(ROOT, "checkpoints", "shipped", "params.msgpack"),
                                                "rb") as b:
@@ -157,6 +157,30 @@ def test_packaged_policy_is_the_shipped_run_and_is_in_the_wheel():
     import fnmatch
 
     assert any(fnmatch.fnmatch(rel, pattern) for pattern in data)
+
+
+def test_the_wheel_installs_preprocessing_inside_the_package_only():
+    """The top-level preprocessing/ folder goes into the wheel as wta_jax.preprocessing (through the link
+    wta_jax/preprocessing), never as a top-level module of that generic name."""
+    import tomllib
+
+    setuptools = pytest.importorskip("setuptools")
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as fh:
+        include = tomllib.load(fh)["tool"]["setuptools"]["packages"]["find"]["include"]
+    found = setuptools.find_packages(ROOT, include=include)
+    assert "wta_jax.preprocessing" in found and "wta_jax.cli" in found
+    assert not [p for p in found if not p.startswith("wta_jax")], found
+    assert os.path.samefile(os.path.join(ROOT, "wta_jax", "preprocessing"), os.path.join(ROOT, "preprocessing"))
+
+
+def test_wta_help_lists_every_command(capsys):
+    from wta_jax.cli import COMMANDS
+
+    with pytest.raises(SystemExit) as exc:
+        wta_main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert all(f"    {name} " in out for name in COMMANDS), out
 
 
 def test_export_of_a_plan_file_matches_assign(assigned, tmp_path):
@@ -173,7 +197,7 @@ def test_export_of_a_plan_file_matches_assign(assigned, tmp_path):
 
 def test_export_of_a_prepared_set(zug_set, tmp_path, capsys):
     """A set made by `wta prep` (no ids): generic names, longitude / latitude from the map's .prj."""
-    from preprocessing.scenarios import write_set
+    from wta_jax.preprocessing.scenarios import write_set
 
     set_path = tmp_path / "z.npz"
     write_set(str(set_path), zug_set)

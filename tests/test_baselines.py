@@ -10,13 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wta_jax import agents
+from wta_jax.agents import registry
 from wta_jax.agents import rainbow, sac
 from wta_jax.agents.networks import BatchRenorm
 from wta_jax.agents.replay import (collect_episodes, example_transition, first_observation, make_buffer,
                                    masked_argmax, masked_entropy, masked_log_softmax, n_step_windows, observe)
-from wta_jax.plan import load_policy, plan_set
-from wta_jax.training.config import config_class
+from wta_jax.policy import load_policy
+from wta_jax.plan import plan_set
+from wta_jax.agents.registry import config_class
 from wta_jax.training.driver import Trainer, train_run
 
 OFF = ("rainbow", "sac", "crossq")
@@ -329,6 +330,7 @@ def test_crossq_shared_critic_scores_the_reserve_in_the_option_layer(small):
     assert not np.allclose(np.asarray(q_j[:3]), np.asarray(q_3))  # counted, the junk state moves them
 
 
+@pytest.mark.slow
 def test_crossq_polyak_target_ablation_at_tau_one_is_crossq(small):
     """The ``target_tau`` ablation: at tau 1 the Polyak copies are the critics of the step before, the very
     weights CrossQ bootstraps from, so the run is CrossQ's (to float rounding); at tau 0.1 the bootstrap lags
@@ -399,6 +401,7 @@ def small(zug_env):
     return p, data.replace(J_opt=jnp.asarray(np.where(exact.found, exact.optimum, np.nan), jnp.float32))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", OFF)
 def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     """A fixed-seed tiny run learns (final J of its last updates below 70 % of its first updates'); an
@@ -421,7 +424,7 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     assert norm[-5:].mean() > norm[:5].mean()
     # Plasticity diagnostics every update: shares in [0, 1], ranks at least 1, the network changing once
     # learning has started, and their figure.
-    diag = {c: np.array([float(r[rows[0].index(c)]) for r in rows[1:]]) for c in agents.get(algo).DIAGNOSTICS}
+    diag = {c: np.array([float(r[rows[0].index(c)]) for r in rows[1:]]) for c in registry.get(algo).DIAGNOSTICS}
     assert "dormant_unit" in diag and all(np.isfinite(x).all() for x in diag.values()), diag
     assert all(((0 <= x) & (x <= 1)).all() for c, x in diag.items() if c.startswith("dormant_"))
     assert (diag["srank_context"] >= 1).all() and (diag["grad_norm"][-5:] > 0).all()
@@ -448,7 +451,7 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
         plan_set(pa, p, data, samples=4, key=jax.random.PRNGKey(0))
     # Masks: the trained network's own acting never takes an illegal action (the soft actor-critics' with
     # half the actions exploring, --explore).
-    module = agents.get(algo)
+    module = registry.get(algo)
     env = cfg.policy_env(p, data)
     net = cfg.network()
     act = module.make_act(net, pa.params) if algo == "rainbow" else module.make_act(net, pa.params, 0.5)
@@ -457,6 +460,7 @@ def test_baseline_learns_resumes_and_decodes(algo, small, tmp_path):
     assert np.take_along_axis(np.asarray(masks), np.asarray(actions)[..., None], -1).all()
 
 
+@pytest.mark.slow
 def test_rainbow_bootstrap_reads_legal_next_actions_only(small):
     """The double-Q argmax of a real minibatch picks legal actions, and raising every illegal action's value
     changes neither the choice nor the projected target."""

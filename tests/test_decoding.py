@@ -10,13 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from preprocessing.scenarios import generate_set, write_set
+from wta_jax.preprocessing.scenarios import generate_set, write_set
 from wta_jax.cli import main as wta_main
-from wta_jax.commands import training_data
+from wta_jax.training.pipeline import training_data
 from wta_jax.env import AssignmentEnv, make_env_data
 from wta_jax.io import WtaFileError, set_params
 from wta_jax.model import cost, cost_set, scenarios_from_set, slice_tree
-from wta_jax.plan import _to_set_order, load_policy, plan_set, polish, reorder_units, unit_orders
+from wta_jax.plan import _to_set_order, plan_set, polish, reorder_units, unit_orders
+from wta_jax.policy import load_policy
 from wta_jax.rounds import while_time_left
 
 
@@ -204,6 +205,7 @@ def test_a_scenario_plans_the_same_alone_and_padded_in_a_mixed_batch(zug_set, la
                 sm, om, _, _, _ = step_m(sm, jnp.int32(0))
 
 
+@pytest.mark.slow
 def test_training_on_several_sets(zug_set, larger, tmp_path):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     write_set(str(a), zug_set)

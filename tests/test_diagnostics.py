@@ -6,9 +6,10 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from wta_jax.agents import diagnostics as D
-from wta_jax.training.config import TrainConfig
+from wta_jax.agents.gsppo import GsppoConfig
 from wta_jax.training.driver import Trainer
 
 from tiny import CHUNK, SEEDS, SHARED
@@ -71,6 +72,7 @@ def test_saturated_share_and_norms():
                                [np.sqrt(3), np.sqrt(2), np.sqrt(8)], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_gsppo_logs_the_diagnostics_every_update(zug_env):
     p, data = zug_env
     on = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)  # test_train's program: compiled once per process
@@ -97,7 +99,7 @@ def test_a_feed_forward_network_has_no_gru_to_saturate(zug_env):
     column finite, the GRU's saturation 0. (The training program is the same code for every variant; compiling
     PPO's whole program here would cost a minute for this one line.)"""
     p, data = zug_env
-    cfg = TrainConfig(algo="ppo", num_envs=16, hidden=16)
+    cfg = GsppoConfig(algo="ppo", num_envs=16, hidden=16)
     assert not cfg.recurrent
     net, env = cfg.network(), cfg.policy_env(p, data)
 

@@ -9,15 +9,13 @@ from __future__ import annotations
 import csv
 import json
 import os
-import sys
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from experiments.paper import cost_weights, curves, solve_time, suite, table3
 
-from experiments import cost_weights, curves, solve_time, suite, table3  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +25,7 @@ def folders(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def comparison(folders):
+def comparison(folders):  # trains GSPPO (two seeds, a few updates): the tests using it are marked slow
     args, base = folders
     docs = curves.main(["--families", "s1", "--algos", "gsppo", *args])
     return docs["s1"], base
@@ -37,6 +35,7 @@ def _finite(x):
     return x is not None and np.all(np.isfinite(np.asarray(x, float)))
 
 
+@pytest.mark.slow
 def test_curves_quick_files_and_schema(comparison):
     doc, base = comparison
     results = base / "results"
@@ -79,6 +78,7 @@ def test_a_family_can_have_its_own_budget():
     assert full.for_family("s1") == full and suite.BUDGETS["quick"].for_family("s2") == suite.BUDGETS["quick"]
 
 
+@pytest.mark.slow
 def test_table3_quick_reuses_the_curves_runs(comparison, folders):
     args, base = folders
     params = [base / "runs" / "s1_gsppo_1792" / "params.msgpack"]
@@ -113,6 +113,7 @@ def test_timing_quick(folders):
         assert z["path_valid"].shape[-1] == 3
 
 
+@pytest.mark.slow
 def test_weights_quick(comparison, folders):
     args, base = folders
     doc = cost_weights.main(["--settings", "3", *args])
@@ -157,7 +158,7 @@ def test_bootstrap_interval_brackets_the_mean():
 
 @pytest.fixture()
 def set_path(tmp_path, zug_set):
-    from preprocessing.scenarios import write_set
+    from wta_jax.preprocessing.scenarios import write_set
 
     path = str(tmp_path / "zug.npz")
     write_set(path, zug_set)
@@ -213,7 +214,7 @@ def test_normalised_reward_and_cached_optima(tmp_path, set_path):
     assert np.isnan(float(mean_where(normalised_reward(none, idx, data.J_opt), idx >= 0)))
     # A different set under the same name is solved anew.
     sub = {k: (v[:2] if v.ndim and v.shape[0] == d["path_valid"].shape[0] else v) for k, v in d.items()}
-    from preprocessing.scenarios import write_set
+    from wta_jax.preprocessing.scenarios import write_set
 
     write_set(path, sub)
     assert set_optima(path, progress=False).shape == (2,)
@@ -222,7 +223,7 @@ def test_normalised_reward_and_cached_optima(tmp_path, set_path):
 
 
 def test_report_includes_the_tables_on_disk(tmp_path):
-    from experiments import report
+    from experiments.paper import report
 
     (tmp_path / "fig5_comparison_s1.md").write_text("| a |\n![fig](fig5_comparison_s1.png)\n")
     text = report.render("intro\n<!-- include: fig5_comparison_s1 -->\n<!-- include: table3 -->\nend",
@@ -232,12 +233,12 @@ def test_report_includes_the_tables_on_disk(tmp_path):
 
 
 def test_tuning_table_from_the_score_files(tmp_path):
-    """The baselines' tuning table is built from the per-run score files (a grid finished over several
-    sessions): every scored run a row, the best of an algorithm (most feasible, then least gap) marked, the
+    """The baselines' tuning table is built from the per-run score files (a grid trained in several parts):
+    every scored run a row, the best of an algorithm (most feasible, then least gap) marked, the
     grid's unscored runs named, and nothing written when nothing is scored."""
     import argparse
 
-    from experiments import tune_baselines as tb
+    from experiments.studies import tune_baselines as tb
 
     scores = tmp_path / "scores"
     scores.mkdir()
@@ -262,7 +263,7 @@ def test_tuning_table_from_the_score_files(tmp_path):
 def test_baseline_runs_keep_their_learning_curves(tmp_path):
     """A baselines run keeps ``curve.csv`` (the curve's columns of every update, cut from ``metrics.csv``,
     written once), and the study's figure draws one line per algorithm from those files."""
-    from experiments import baselines as bl
+    from experiments.studies import baselines as bl
 
     runs = {}
     for algo, seed, per_update in (("gsppo", 0, 14336), ("sac", 0, 1792), ("sac", 1, 1792)):
@@ -304,10 +305,10 @@ def test_baseline_runs_keep_their_learning_curves(tmp_path):
 
 
 def test_anytime_compare_puts_policies_side_by_side_against_the_best_either_found(tmp_path, monkeypatch):
-    """``anytime.py --compare``: "shipped" reads the untagged run, a tag its own file; on a family beyond the
+    """``python -m experiments anytime --compare``: "shipped" reads the untagged run, a tag its own file; on a family beyond the
     exact solver every gap is against the best plan of any run (here the other policy's), infeasible plans
     left out of the mean."""
-    from experiments import anytime
+    from experiments.studies import anytime
 
     monkeypatch.setattr(anytime, "RESULTS", str(tmp_path))
 
@@ -331,10 +332,62 @@ def test_anytime_compare_puts_policies_side_by_side_against_the_best_either_foun
 
 def test_anytime_rows_come_back_in_the_methods_order():
     # Re-planned rows are appended to a family's file; the file (and so anytime.md) lists them in methods() order.
-    from experiments import anytime
+    from experiments.studies import anytime
 
     listed = [(name, label) for name, label, _, _ in anytime.methods(anytime.LARGE, exact_ok=False)]
     rows = [{"method": m, "budget": b} for m, b in reversed(listed)] + [{"method": "reference", "budget": "x"}]
     rows.insert(0, rows.pop())  # the reference first
     ordered = anytime.in_listed_order(rows, listed)
     assert [(r["method"], r["budget"]) for r in ordered] == listed + [("reference", "x")]
+
+
+def test_the_runner_names_every_experiment(capsys):
+    """``python -m experiments``: a fixed table of every experiment, each name a module with ``main``; no name
+    prints the table, an unknown one fails."""
+    import importlib
+
+    from experiments import __main__ as runner
+
+    assert list(runner.PAPER) == ["curves", "ablation", "table3", "timing", "weights", "plasticity", "report"]
+    assert list(runner.STUDIES) == ["baselines", "tune-baselines", "anytime", "imitation", "policy-sizes",
+                                    "best-of-64", "evaluate-policy"]
+    for name, (module, first, _) in runner.COMMANDS.items():
+        assert callable(importlib.import_module(module).main), name
+    assert runner.COMMANDS["ablation"][:2] == ("experiments.paper.curves", ("--figure", "ablation"))
+    assert runner.main([]) == 0
+    listed = capsys.readouterr().out
+    assert all(f"  {name} " in listed for name in (*runner.COMMANDS, "all"))
+    assert runner.main(["no-such-experiment"]) == 2
+
+
+def test_a_finished_run_is_reused_and_an_interrupted_one_resumed(tmp_path, monkeypatch):
+    """:func:`experiments.common.train_run`: a folder with ``params.msgpack`` and ``config.json`` is reused (no
+    child process); otherwise one ``python -m wta_jax.cli train`` child, with ``--resume`` where a checkpoint is."""
+    import sys
+
+    from experiments import common
+
+    calls = []
+    monkeypatch.setattr(common.subprocess, "run", lambda cmd, **kw: calls.append((cmd, kw)))
+    out = tmp_path / "run"
+    (out / "ckpt").mkdir(parents=True)
+    (out / "params.msgpack").write_bytes(b"")
+    assert common.train_run(str(out), "sac", "a.npz", ["--updates", "2"]) == str(out)
+    (cmd, kw), = calls
+    assert cmd[:4] == [sys.executable, "-m", "wta_jax.cli", "train"] and kw["check"] and kw["cwd"] == common.ROOT
+    assert cmd[4:] == ["--algo", "sac", "--set", "a.npz", "--updates", "2", "--out", str(out), "--resume"]
+    (out / "config.json").write_text("{}")
+    assert common.finished(str(out)) and common.train_run(str(out), "sac", ["a.npz", "b.npz"]) == str(out)
+    assert len(calls) == 1, "a finished run is never trained again"
+
+
+def test_sets_are_named_after_what_makes_them():
+    from experiments import common
+
+    name = lambda *a, **kw: os.path.relpath(common.set_file(*a, **kw), common.SETS)  # noqa: E731
+    assert name("s1", 256, 999) == "heldout_s1_256_999.npz"
+    assert name("s2", 128, 555, prefix="valid") == "valid_s2_128_555.npz"
+    assert name("s1", 4, 5000, map_path=common.SECOND_MAP, units=4, targets=2, paths=4) == \
+        "zug_bahnhof_s1_N4_K2_L4_4_5000.npz"
+    assert common.set_file("s1", 2, 999, "/x", prefix="timing", paths=3) == "/x/timing_s1_L3_2_999.npz"
+    assert common.RESULTS == os.path.join(ROOT, "experiments", "results")

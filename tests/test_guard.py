@@ -15,16 +15,17 @@ from wta_jax import guard
 from wta_jax.guard import disjoint_unions, endgame_units, over_sets, subsets
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import HQ, ZH, Params
-from wta_jax.plan import SEGMENTED_FROM, Policy, greedy_batch, plan_set
-from wta_jax.agents.gsppo import TrainConfig
+from wta_jax.plan import SEGMENTED_FROM, greedy_batch, plan_set
+from wta_jax.policy import Policy
+from wta_jax.agents.gsppo import GsppoConfig
 
 S1_TYPES = np.array([0, 1, 2, 2, 2, 3, 3])  # zh, hq, 3 zj, 2 bz
 
 
 def tight_set(seed: int, count: int, types: np.ndarray, k: int, l: int, supply=(1.2, 1.1, 1.0, 1.2),
               share: float = 0.7):
-    """Random scenarios with MODEL.md's firepower scaling (z_min sum Zs = ``share`` sum Z, 0.7 in MODEL.md):
-    coverage is tight."""
+    """Random scenarios with the model's firepower scaling (z_min sum Zs = ``share`` sum Z, 0.7 in docs/model.md
+    section 6): coverage is tight."""
     rng = np.random.default_rng(seed)
     p = Params(supply=supply)
     scens = []
@@ -280,7 +281,7 @@ def test_certificate_changes_nothing_on_s1_sized_episodes():
 @pytest.fixture(scope="module")
 def s1_random_policy():
     p, data = tight_set(13, 24, S1_TYPES, 4, 3)
-    cfg = TrainConfig(hidden=16)
+    cfg = GsppoConfig(hidden=16)
     env = AssignmentEnv(p, data)
     obs = jax.jit(jax.vmap(env.reset_to))(jnp.arange(1))[1]
     net = cfg.network()
@@ -333,7 +334,7 @@ def test_guard_reruns_only_infeasible_plans_where_episodes_open_before_the_endga
     assert guard.has_open_steps(10, 6)
     env = AssignmentEnv(p, data)
     obs = jax.jit(jax.vmap(env.reset_to))(jnp.arange(1))[1]
-    cfg = TrainConfig(hidden=16)
+    cfg = GsppoConfig(hidden=16)
     net = cfg.network()
     policy = Policy(cfg, jax.jit(net.init)(jax.random.PRNGKey(6), net.initial_carry(1), obs, jnp.ones((1,), bool)))
     index = jnp.arange(data.num_scenarios)

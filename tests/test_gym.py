@@ -56,7 +56,7 @@ def test_masked_random_rollout_equals_the_jax_environment(zug_set, cover_penalty
         scen, der = slice_tree(data.scen, index), slice_tree(data.der, index)
         J = float(cost(scen, der, p, jnp.asarray(ginfo["target"]), jnp.asarray(ginfo["path"])).J)
         assert ginfo["figures"]["J"] == pytest.approx(J, rel=1e-5)
-        if cover_penalty == 0.0:  # the return is lam * z_min * K - J (MODEL.md section 5)
+        if cover_penalty == 0.0:  # the return is lam * z_min * K - J (docs/model.md section 5)
             assert total == pytest.approx(p.lam * p.z_min * jenv.K - J, abs=1e-4)
 
 

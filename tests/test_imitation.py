@@ -15,7 +15,7 @@ from wta_jax.env import AssignmentEnv
 from wta_jax.agents.imitation import (completion_labels, expert_actions, expert_trajectories, imitation_loss,
                                      make_imitation, policy_trajectories)
 from wta_jax.model import cost_set
-from wta_jax.plan import load_policy
+from wta_jax.policy import load_policy
 from wta_jax.solvers import solve
 
 
@@ -115,6 +115,7 @@ def test_an_illegal_expert_action_is_refused(expert):
         expert_trajectories(env, jnp.arange(bad.shape[0]), jnp.asarray(bad))
 
 
+@pytest.mark.slow
 def test_a_few_steps_of_imitation_take_the_experts_actions(expert):
     p, data, policy, env, res, actions = expert
     traj = expert_trajectories(env, jnp.arange(actions.shape[0]), jnp.asarray(actions))
@@ -135,9 +136,9 @@ def test_a_few_steps_of_imitation_take_the_experts_actions(expert):
 
 
 def test_training_plans_pad_the_exact_plans_of_mixed_sets(zug_ctx, zug_set, params, tmp_path):
-    from preprocessing.scenarios import generate_set, write_set
+    from wta_jax.preprocessing.scenarios import generate_set, write_set
     from wta_jax.agents.imitation import check_expert_actions, replay_plans
-    from wta_jax.commands import training_data, training_plans
+    from wta_jax.training.pipeline import training_data, training_plans
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
@@ -166,13 +167,11 @@ def test_training_plans_pad_the_exact_plans_of_mixed_sets(zug_ctx, zug_set, para
         make_env_data(scen, p, expert_action=actions[:, :4])
 
 
+@pytest.mark.slow
 def test_dagger_rounds_train_on_the_policys_own_plans_with_their_labels(expert):
-    """``experiments/imitation.py --dagger-rounds``' data: the policy's guarded greedy plans replayed, labelled
+    """``python -m experiments imitation --dagger-rounds``' data: the policy's guarded greedy plans replayed, labelled
     with the best completions; a plan that is already optimal keeps its own actions as labels."""
-    import sys
-
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from experiments.imitation import own_trajectories
+    from experiments.studies.imitation import own_trajectories
     from wta_jax.plan import plan_set
 
     p, data, policy, env, res, actions = expert

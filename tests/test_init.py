@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wta_jax.agents.init import householder_qr, orthogonal
-from wta_jax.agents.gsppo import TrainConfig, make_parts
+from wta_jax.agents.gsppo import GsppoConfig, make_parts
 
 
 @pytest.mark.parametrize("shape,scale", [((22, 32), 2.0 ** 0.5), ((32, 32), 1.0), ((81, 16), 0.01), ((4, 5, 3), 1.0)])
@@ -32,6 +32,7 @@ def test_householder_qr_reconstructs():
     assert np.allclose(np.tril(np.asarray(r), -1), 0.0)
 
 
+@pytest.mark.slow
 def test_training_program_has_no_lapack_qr(zug_set):
     """The cause of the `--seeds 3` hang: batched LAPACK QR kernels deadlocking on the CPU. Neither the
     vmapped initialisation nor an update (NPE draws fresh parameters) may contain one."""
@@ -41,7 +42,7 @@ def test_training_program_has_no_lapack_qr(zug_set):
 
     p = set_params(zug_set)
     data = make_env_data(scenarios_from_set(zug_set), p)
-    cfg = TrainConfig(num_envs=8, num_steps=4, seq_len=2, update_epochs=1, num_minibatches=2, hidden=8)
+    cfg = GsppoConfig(num_envs=8, num_steps=4, seq_len=2, update_epochs=1, num_minibatches=2, hidden=8)
     init, update = make_parts(cfg, p)
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     hlo_init = jax.jit(jax.vmap(init, (0, None))).lower(keys, data).as_text()

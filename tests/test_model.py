@@ -1,4 +1,4 @@
-"""MODEL.md sections 3-5: the cost against a loop-based reference, the environment, masks and the return."""
+"""docs/model.md sections 3-5: the cost against a loop-based reference, the environment, masks and the return."""
 from __future__ import annotations
 
 import itertools
@@ -201,7 +201,7 @@ def test_return_equals_minus_J_up_to_scenario_constant(env):
 def test_cover_penalty_shapes_every_cost_the_policy_sees(random_set, env):
     """With ``cover_penalty = kappa`` the environment's cost is ``J + kappa * (targets short of coverage)``
     (counted by the loop reference): the return, ``J_now`` and every legal option's first feature agree with
-    it, while the reported figures stay MODEL.md's ``J``."""
+    it, while the reported figures stay the model's ``J``."""
     scens, _ = random_set
     kappa = 0.7
     shaped = AssignmentEnv(env.params, env.data, cover_penalty=kappa)

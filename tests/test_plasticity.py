@@ -1,12 +1,11 @@
 """The plasticity study's pieces (shrink-and-perturb, ReDo, NPE's traced scale, layer normalisation, the
-permuted option features) and a quick run of the study itself (``experiments/plasticity.py``): its files, and
+permuted option features) and a quick run of the study itself (``experiments/studies/plasticity.py``): its files, and
 that the fresh-network condition draws a new network each round, the same one for the same key."""
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import sys
 
 import chex
 import jax
@@ -14,22 +13,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-
-from experiments import plasticity, suite  # noqa: E402
+from experiments.paper import suite  # noqa: E402
+from experiments.studies import plasticity  # noqa: E402
 from wta_jax.agents.npe import npe  # noqa: E402
 from wta_jax.agents.diagnostics import dormant_layers  # noqa: E402
 from wta_jax.agents.resets import PRODUCERS, redo, shrink_perturb  # noqa: E402
 from wta_jax.env import OPTION_FEATURES, AssignmentEnv  # noqa: E402
-from wta_jax.training.config import TrainConfig  # noqa: E402
+from wta_jax.agents.gsppo import GsppoConfig  # noqa: E402
 
 
 def _network(zug_env, layer_norm=False, key=0):
     """``(net, params, obs)``: a small network (jitted init: op by op, the orthogonal init is slow) and the
     first observations of three scenarios."""
     p, data = zug_env
-    cfg = TrainConfig(algo="gsppo", hidden=8, num_envs=4, num_steps=8, seq_len=4, num_minibatches=2,
+    cfg = GsppoConfig(algo="gsppo", hidden=8, num_envs=4, num_steps=8, seq_len=4, num_minibatches=2,
                       layer_norm=layer_norm)
     net = cfg.network()
     env = AssignmentEnv(p, data)
@@ -136,6 +133,7 @@ def quick(tmp_path_factory):
     jax.clear_caches()
 
 
+@pytest.mark.slow
 def test_quick_study_files_and_schema(quick):
     doc, base = quick
     study = plasticity.STUDIES["quick"]
@@ -175,6 +173,7 @@ def _args(base):
     return argparse.Namespace(budget="quick", runs=str(base / "runs"), results=str(base / "results"))
 
 
+@pytest.mark.slow
 def test_fresh_condition_draws_a_new_network_each_round(quick):
     _, base = quick
     from wta_jax.params import Params

@@ -1,4 +1,4 @@
-"""The NumPy/OpenCV half: maps, raster, graph, paths, metrics, scenario sets (MODEL.md sections 2, 6, 7)."""
+"""The NumPy/OpenCV half: maps, raster, graph, paths, metrics, scenario sets (docs/model.md sections 2, 6, 7)."""
 from __future__ import annotations
 
 import json
@@ -12,17 +12,17 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from conftest import AACHEN, ZUG, px_to_m, synthetic_context
-from preprocessing.errors import MapError, PlacementError, UnreachableError
-from preprocessing.maps import lonlat_to_utm, read_footprints, read_geojson
-from preprocessing.metrics import path_metrics, viewshed
-from preprocessing.raster import binarise
-from preprocessing.scenarios import (FAMILIES, build_scenario, greedy_cover, load_map, write_set)
+from wta_jax.preprocessing.errors import MapError, PlacementError, UnreachableError
+from wta_jax.preprocessing.maps import lonlat_to_utm, read_footprints, read_geojson
+from wta_jax.preprocessing.metrics import path_metrics, viewshed
+from wta_jax.preprocessing.raster import binarise
+from wta_jax.preprocessing.scenarios import (FAMILIES, build_scenario, greedy_cover, load_map, write_set)
 from wta_jax.cli import main as wta_main
 
 
 # --------------------------------------------------------------------------------------------- reference checks
 def rule_free(free: np.ndarray, a, b) -> bool:
-    """MODEL.md's segment rule, one point at a time (the tests' own loop-based copy)."""
+    """The model's segment rule (docs/model.md section 2), one point at a time (the tests' own loop-based copy)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     n = int(np.ceil(np.abs(b - a).max() - 1e-9)) or 1
     for s in range(n + 1):
@@ -169,8 +169,8 @@ def test_shortest_path_bounds_on_real_map(zug_ctx, zug_set):
 
 def test_shortest_path_never_longer_than_grid_path(zug_ctx, params):
     """Many pairs on a real map, including one whose route grazes a corner at a shallow angle: with corners
-    pushed only one pixel (MODEL.md's wording) that pair's graph path was 13.6 m longer than the grid path."""
-    from preprocessing.paths import scenario_paths
+    pushed only one pixel that pair's graph path was 13.6 m longer than the grid path."""
+    from wta_jax.preprocessing.paths import scenario_paths
 
     rng = np.random.default_rng(11)
     main = zug_ctx.raster.component == zug_ctx.raster.main_component
@@ -308,7 +308,7 @@ def test_same_seed_byte_identical_any_worker_count(tmp_path):
                "--units", "3", "--targets", "2", "--paths", "3", "--workers", str(workers), "--out", str(out)]
         res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
         assert res.returncode == 0, res.stderr[-2000:]
-        assert "JAX is loaded" not in res.stderr
+        assert "JAX's runtime has started" not in res.stderr
         outs.append(out.read_bytes())
     assert outs[0] == outs[1]
     assert outs[0] != outs[2]
@@ -410,7 +410,7 @@ def test_write_set_is_atomic(tmp_path, zug_set):
 
 def test_atomic_write_gives_the_usual_permissions(tmp_path):
     """The temporary file's 0600 must not stick to the result: same mode as a plain open() would give."""
-    from preprocessing.fileio import atomic_write_bytes
+    from wta_jax.preprocessing.fileio import atomic_write_bytes
 
     plain = tmp_path / "plain.bin"
     plain.write_bytes(b"x")

@@ -134,7 +134,7 @@ def test_exact_refuses_above_12_units():
 
 @pytest.fixture(scope="module")
 def s1_set(zug_ctx, params):
-    from preprocessing.scenarios import generate_set
+    from wta_jax.preprocessing.scenarios import generate_set
     return generate_set(zug_ctx, "s1", 4, 21, params, paths=6, progress=False)
 
 
@@ -239,7 +239,7 @@ def test_random_solver_obeys_masks(zug_env):
 
 
 def test_solve_and_eval_cli(tmp_path, zug_set, capsys):
-    from preprocessing.scenarios import write_set
+    from wta_jax.preprocessing.scenarios import write_set
     set_path = tmp_path / "s.npz"
     write_set(str(set_path), zug_set)
     plans = tmp_path / "p.json"

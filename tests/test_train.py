@@ -17,9 +17,10 @@ from wta_jax.io import set_params
 from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
-from wta_jax.plan import SAMPLING, Policy, export_policy, load_policy, plan_set, sample_action
+from wta_jax.plan import SAMPLING, plan_set, sample_action
+from wta_jax.policy import Policy, export_policy, load_policy
 from wta_jax.training.driver import Trainer, resolve_updates, train_run
-from wta_jax.agents.gsppo import TrainConfig, make_parts
+from wta_jax.agents.gsppo import GsppoConfig, make_parts
 
 from tiny import CHUNK, SEEDS, SHARED, TINY  # one program for learning, resume, a given start, seeds
 
@@ -39,6 +40,7 @@ def seed_params(runner, s: int):
     return jax.tree_util.tree_map(lambda x: x[s], runner.params)
 
 
+@pytest.mark.slow
 def test_tiny_training_improves_mean_return(small):
     p, data = small
     trainer = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)
@@ -59,13 +61,14 @@ def test_tiny_training_improves_mean_return(small):
         assert rets[-10:].mean() > rets[:10].mean(), s
 
 
+@pytest.mark.slow
 def test_imitation_term_pulls_ppo_towards_the_exact_plans(small):
     from wta_jax.agents.imitation import expert_actions, expert_trajectories, imitation_loss
     from wta_jax.solvers import solve
 
     p, data = small
     res = solve("exact", p, data)
-    cfg = TrainConfig(updates=20, lr_start=3e-3, lr_end=3e-3, imitation_coef=5.0, **TINY)
+    cfg = GsppoConfig(updates=20, lr_start=3e-3, lr_end=3e-3, imitation_coef=5.0, **TINY)
     init, update = make_parts(cfg, p)
     with pytest.raises(ValueError, match="exact plans"):  # the set holds none
         jax.eval_shape(update, jax.eval_shape(init, jax.random.PRNGKey(0), data), data)
@@ -106,7 +109,7 @@ def _params(cfg, key, data, p):
 
 def test_npe_beta_zero_is_identity_and_one_is_fresh(small):
     p, data = small
-    cfg = TrainConfig(**TINY)
+    cfg = GsppoConfig(**TINY)
     params, _, _ = _params(cfg, jax.random.PRNGKey(0), data, p)
     fresh, _, _ = _params(cfg, jax.random.PRNGKey(1), data, p)
     same = npe(params, fresh, {"encoder": 0.0, "policy": 0.0, "value": 0.0})
@@ -120,7 +123,7 @@ def test_npe_beta_zero_is_identity_and_one_is_fresh(small):
 
 def test_ehr_state_resets_at_episode_start(small):
     p, data = small
-    cfg = TrainConfig(**TINY)
+    cfg = GsppoConfig(**TINY)
     params, net, obs = _params(cfg, jax.random.PRNGKey(0), data, p)
     h_random = jax.random.normal(jax.random.PRNGKey(3), (1, cfg.hidden))
     apply = jax.jit(net.apply)
@@ -135,7 +138,7 @@ def test_sequence_pass_equals_step_by_step(small):
     """The loss's pass over a sequence (embeddings and heads of all steps at once, only the GRU scanned) gives
     the logits and values of applying the network one step at a time, resets included."""
     p, data = small
-    cfg = TrainConfig(**TINY)
+    cfg = GsppoConfig(**TINY)
     env = AssignmentEnv(p, data)
     reset = jax.jit(lambda: jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios))  # jitted: op by op,
     observe = jax.jit(jax.vmap(env.observe))  # these loops took half a minute
@@ -169,7 +172,7 @@ def test_sequence_pass_equals_step_by_step(small):
 
 def test_masked_actions_are_never_sampled(small):
     p, data = small
-    cfg = TrainConfig(**TINY)
+    cfg = GsppoConfig(**TINY)
     params, net, obs = _params(cfg, jax.random.PRNGKey(0), data, p)
     mask = np.array(jax.random.bernoulli(jax.random.PRNGKey(1), 0.3, obs.action_mask.shape))
     mask[:, 0] = True
@@ -205,6 +208,7 @@ def test_masked_actions_are_never_sampled(small):
                     assert allowed[s, i, t[s, i], q[s, i]]
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(small, tmp_path):
     p, data = small
     cfg = SHARED
@@ -238,6 +242,7 @@ def test_resume_equals_uninterrupted(small, tmp_path):
     assert open(os.path.join(a, "learning_curve.png"), "rb").read(4) == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
     from wta_jax.training import driver
 
@@ -275,13 +280,13 @@ def test_training_starts_from_given_parameters(small, tmp_path, monkeypatch):
 def test_resume_without_checkpoint_is_a_clear_error(small, tmp_path):
     p, data = small
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
-        train_run(TrainConfig(updates=2, **TINY), p, data, str(tmp_path / "none"), chunk=2, resume=True)
+        train_run(GsppoConfig(updates=2, **TINY), p, data, str(tmp_path / "none"), chunk=2, resume=True)
     assert not (tmp_path / "none").exists()  # refused before anything is compiled or written
 
 
 def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
     p, data = small
-    cfg = TrainConfig(**TINY)
+    cfg = GsppoConfig(**TINY)
     params, _, _ = _params(cfg, jax.random.PRNGKey(5), data, p)
     f = str(tmp_path / "params.msgpack")
     export_policy(f, cfg, params)
@@ -312,9 +317,9 @@ def test_exported_parameters_reload_and_plan_identically(small, tmp_path):
 def test_variants_differ_only_in_configuration(small):
     p, data = small
     trees = {}
-    _, _, obs = _params(TrainConfig(**TINY), jax.random.PRNGKey(0), data, p)
+    _, _, obs = _params(GsppoConfig(**TINY), jax.random.PRNGKey(0), data, p)
     for algo in ("gsppo", "ppo", "ppo-ehr", "ppo-npe"):
-        cfg = TrainConfig(algo=algo, **TINY)
+        cfg = GsppoConfig(algo=algo, **TINY)
         net = cfg.network()
         params = jax.eval_shape(net.init, jax.random.PRNGKey(0), net.initial_carry(1), obs, jnp.ones((1,), bool))
         trees[algo] = params["params"]
@@ -326,6 +331,7 @@ def test_variants_differ_only_in_configuration(small):
     chex.assert_trees_all_equal_shapes(trees["gsppo"]["policy"], trees["ppo"]["policy"])
 
 
+@pytest.mark.slow
 def test_seeds_are_vmapped_and_independent(small):
     p, data = small
     trainer = Trainer(SHARED, p, data, seeds=SEEDS, chunk=CHUNK)
@@ -343,13 +349,13 @@ from wta_jax.env import make_env_data
 from wta_jax.model import scenarios_from_set
 from wta_jax.params import Params
 from wta_jax.training.driver import Trainer
-from wta_jax.agents.gsppo import TrainConfig
+from wta_jax.agents.gsppo import GsppoConfig
 assert len(jax.devices()) == 2, jax.devices()
 rng = np.random.default_rng(0)
 data = stack([random_scenario_arrays(rng, 4, 2, 3) for _ in range(4)])
 p = Params()
 env_data = make_env_data(scenarios_from_set(data), p)
-t = Trainer(TrainConfig(updates=2, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
+t = Trainer(GsppoConfig(updates=2, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
                         hidden=16), p, env_data, seeds=1, chunk=2)
 runner = t.init()
 assert len(runner.h.sharding.device_set) == 2
@@ -360,6 +366,7 @@ print("OK", runner.h.shape)
 """
 
 
+@pytest.mark.slow
 def test_two_cpu_devices_shard_the_env_batch():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     here = os.path.dirname(os.path.abspath(__file__))
@@ -376,7 +383,7 @@ def test_shipped_default_policy_loads_and_plans_legal_assignments(small):
                         "params.msgpack")
     policy = load_policy(path)
     assert policy.config.train_lam == 0.0  # trained with the set's lam
-    assert policy.config.train_cover == TrainConfig().train_cover  # and the default cover penalty
+    assert policy.config.train_cover == GsppoConfig().train_cover  # and the default cover penalty
     t, q = plan_set(policy, p, data, samples=0)
     chex.assert_shape(t, (data.num_scenarios, data.scen.path_valid.shape[1]))
     allowed = np.asarray(data.der.allowed)
@@ -389,7 +396,7 @@ def test_shipped_default_policy_loads_and_plans_legal_assignments(small):
 
 
 def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, capsys):
-    from preprocessing.scenarios import write_set
+    from wta_jax.preprocessing.scenarios import write_set
     from wta_jax.cli import main as wta_main
 
     set_path = tmp_path / "z.npz"
@@ -404,7 +411,7 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     assert wta_main(["plan", "--set", str(set_path), "--samples", "2", "--starts", "2", "--sample-seconds", "0.01",
                      "--out", str(out)]) == 0
     assert "rounds for 0.01 s per scenario" in capsys.readouterr().out
-    from wta_jax.commands import PlanConfig
+    from wta_jax.cli.plan import Config as PlanConfig
     from wta_jax.plan import SAMPLE_TEMPERATURE
 
     assert PlanConfig().temperature == SAMPLE_TEMPERATURE  # the command line's default is the library's
@@ -424,7 +431,7 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
 
 
 def test_env_steps_resolve_to_equal_steps_where_a_chunk_length_allows():
-    from wta_jax.training.config import RainbowConfig
+    from wta_jax.agents.rainbow import RainbowConfig
 
     def resolved(env_steps, n_units, chunk=10):
         cfg, length = resolve_updates(RainbowConfig(num_envs=256, env_steps=env_steps), n_units, chunk)

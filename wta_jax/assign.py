@@ -1,13 +1,12 @@
 """From a map and a user's forces to a plan in a folder (``wta assign``): the whole pipeline for one situation.
 
     FORCES.json + map -> preprocessing (paths and metrics, once) -> a one-scenario set (scenario.npz)
-      -> a solver: exact, the policy (multi-start greedy over unit orders, then iterated descent in the time
-         left),
-         or local search
-      -> plan.json (the plan, every figure of MODEL.md section 4, the groups), plan.geojson, plan.png, plan.md
+      -> a solver: exact, the policy (its guarded greedy plan and sampled rollouts, then iterated descent in
+         the time left), or local search
+      -> plan.json (the plan, every figure of docs/model.md section 4, the groups), plan.geojson, plan.png, plan.md
 
-``auto`` takes the exact solver where it is affordable (at most :data:`AUTO_EXACT_UNITS` units: s2's 10 units
-take about 0.14 s) and the policy elsewhere. Every output is written into a staging folder first and moved into
+``auto`` takes the exact solver where it is affordable (at most :data:`AUTO_EXACT_UNITS` units, a fraction of a
+second) and the policy elsewhere. Every output is written into a staging folder first and moved into
 the output folder only once all of them exist, so an error leaves nothing behind, and a finished run replaces
 each file atomically.
 
@@ -37,18 +36,17 @@ OUTPUTS = ("plan.json", "plan.geojson", "plan.png", "plan.md", "scenario.npz")
 
 @dataclasses.dataclass(frozen=True)
 class AssignConfig:
-    forces: str = _f("FORCES.json", "the forces: units and targets with positions (see examples/ and the README)")
+    forces: str = _f("FORCES.json", "the forces: units and targets with positions (docs/assign.md; examples/)")
     map: str | None = _f(None, "map: .shp, .geojson or a raster image; default the bundled Helsinki map")
     out: str = _f("plan", "output folder (made if missing; its plan files are replaced)")
     method: str = _f("auto", "auto: exact up to 10 units, else the policy", list(METHODS))
     time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
-                                        "time after its own plans goes to local search from its best plan")
+                                        "time after its own plans goes to iterated descent from its best plan")
     policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
     starts: int = _f(1, "policy: best of greedy plans in this many unit orders (multi-start; the first is the "
                         "file's order, guarded)")
     samples: int = _f(63, "policy: also this many sampled rollouts (each in a random unit order with --starts > 1); "
-                          "the default, the greedy plan and 63 samples, beat 64 unit orders on held-out s1-s3, and 16 "
-                          "samples 16 orders on s4 (experiments/anytime_compare.md)")
+                          "sampling beat as many unit orders on held-out sets (docs/measurements.md)")
     seed: int = _f(0, "random seed (sampling, local search)")
     candidates: bool = _f(False, "also write plan_candidates.geojson: every candidate path with its metrics")
 
@@ -61,7 +59,7 @@ def _params(doc_params: dict, cli_params: list[str]):
     """The model constants: defaults, then the forces file's ``params``, then ``--param NAME=VALUE``."""
     import argparse
 
-    from preprocessing.forces import ForcesError
+    from wta_jax.preprocessing.forces import ForcesError
     from wta_jax.config import params_from_args
     from wta_jax.params import Params
 
@@ -101,7 +99,8 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
     # time left.
     import jax.numpy as jnp
 
-    from wta_jax.plan import load_policy, plan_set, polish
+    from wta_jax.policy import load_policy
+    from wta_jax.plan import plan_set, polish
 
     policy = load_policy(cfg.policy)
     samples, starts = cfg.samples, cfg.starts
@@ -138,8 +137,8 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
         ValueError (``ForcesError``, ``MapError``, ``PlacementError``, ``UnreachableError``, ``WtaFileError``):
             bad input, named; nothing is written then.
     """
-    from preprocessing.forces import load_forces, place_forces, forces_set
-    from preprocessing.scenarios import load_map, write_set
+    from wta_jax.preprocessing.forces import load_forces, place_forces, forces_set
+    from wta_jax.preprocessing.scenarios import load_map, write_set
     from wta_jax.params import Params
 
     if cfg.method not in METHODS:
@@ -157,7 +156,7 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
     doc = load_forces(cfg.forces, Params().to_dict())
     n_units = len(doc["unit_ids"])
     if cfg.method == "policy" or (cfg.method == "auto" and n_units > AUTO_EXACT_UNITS):
-        from wta_jax.plan import DEFAULT_POLICY
+        from wta_jax.policy import DEFAULT_POLICY
 
         policy_file = cfg.policy or DEFAULT_POLICY
         if not os.path.exists(policy_file):  # before any work
@@ -177,7 +176,7 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
     _say(f"prepared {n} units, {k} targets, up to {l} paths per pair on {ctx.raster.name} in {prep_s:.2f} s")
 
     staging = tempfile.mkdtemp(prefix=".wta-assign-", dir=parent)
-    from preprocessing.fileio import _umask
+    from wta_jax.preprocessing.fileio import _umask
 
     os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; the folder gets the permissions mkdir would give
     try:

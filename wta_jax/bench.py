@@ -16,7 +16,7 @@ def peak_rss_mib() -> float:
 
 def bench_prep(map_path: str | None, count: int, seed: int, families=("s1", "s2", "s5")) -> dict:
     """One-time map cost, then per-scenario milliseconds (mean, p95) for each family, single process."""
-    from preprocessing.scenarios import FAMILIES, load_map, random_scenario
+    from wta_jax.preprocessing.scenarios import FAMILIES, load_map, random_scenario
     from wta_jax.params import Params
 
     params = Params().to_dict()
@@ -47,7 +47,7 @@ def bench_prep(map_path: str | None, count: int, seed: int, families=("s1", "s2"
     import os
     import sys
 
-    from preprocessing.scenarios import generate_set
+    from wta_jax.preprocessing.scenarios import generate_set
 
     workers = 1 if "jax" in sys.modules else (os.cpu_count() or 1)  # generate_set does not fork beside JAX
     n_set = max(count, 10) * 10
@@ -67,7 +67,7 @@ def _bench_set(family: str, count: int, seed: int) -> dict:
     """A benchmark set on the default map, cached under the cache folder (drawn once per family/count/seed)."""
     import os
 
-    from preprocessing.scenarios import default_cache_dir, generate_set, load_map, write_set
+    from wta_jax.preprocessing.scenarios import default_cache_dir, generate_set, load_map, write_set
     from wta_jax.io import load_set
     from wta_jax.params import Params
 
@@ -197,13 +197,13 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
     import jax
 
     from wta_jax.training.driver import Trainer
-    from wta_jax.agents.gsppo import TrainConfig
+    from wta_jax.agents.gsppo import GsppoConfig
 
     rate = matmul_rate()
     out = {"device": str(jax.devices()[0]), "matmul_flops": rate, "runs": []}
     print(f"float32 matmul rate: {rate / 1e9:.1f} GFLOP/s ({jax.devices()[0]})")
     for e in env_counts:
-        cfg = TrainConfig(num_envs=e, updates=updates)
+        cfg = GsppoConfig(num_envs=e, updates=updates)
         trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
         t0 = time.perf_counter()
         runner = trainer.init()
@@ -240,7 +240,8 @@ def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repe
 
     import jax
 
-    from wta_jax.training.config import ReplayConfig, config_class
+    from wta_jax.agents.replay import ReplayConfig
+    from wta_jax.agents.registry import config_class
     from wta_jax.training.driver import Trainer
 
     n_units = int(data.scen.unit_type.shape[1])
@@ -287,7 +288,7 @@ def bench_diagnostics(seed: int, algos=("gsppo", "ppo"), env_counts=(256, 1024),
 
     import jax
 
-    from wta_jax.training.config import config_class
+    from wta_jax.agents.registry import config_class
     from wta_jax.training.driver import Trainer
 
     out = {"device": str(jax.devices()[0]), "runs": []}
@@ -333,14 +334,15 @@ def bench_plan(seed: int, data=None, p=None, repeats: int = 3, policy_file: str 
     from wta_jax.env import make_env_data
     from wta_jax.io import set_params
     from wta_jax.model import scenarios_from_set
-    from wta_jax.plan import PLAN_BATCH, Policy, greedy_batch, load_policy, plan_set
+    from wta_jax.plan import PLAN_BATCH, greedy_batch, plan_set
+    from wta_jax.policy import Policy, load_policy
     from wta_jax.training.driver import Trainer
-    from wta_jax.agents.gsppo import TrainConfig
+    from wta_jax.agents.gsppo import GsppoConfig
 
     if data is None:
         p = set_params(d)
         data = make_env_data(scenarios_from_set(d), p)
-    cfg = TrainConfig()
+    cfg = GsppoConfig()
     trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=1)
     params = jax.tree_util.tree_map(lambda x: x[0], trainer.init().params)
     big = jax.tree_util.tree_map(lambda x: jnp_repeat(x, 40), data)  # 4,000 scenarios

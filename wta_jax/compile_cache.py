@@ -1,8 +1,7 @@
 """XLA's compiled programs kept on disk between runs (JAX's persistent compilation cache).
 
-Compiling is most of a short run's time on a CPU: ``wta plan`` of 256 s1 scenarios took 34 s wall the first
-time and 11 s the second. ``wta`` turns the cache on for every subcommand, in ``<WTA_CACHE_DIR>/xla`` (default
-``~/.cache/wta-jax/xla``), so the second run of a program on a machine loads it (tracing still runs).
+Compiling is most of a short run's time on a CPU. ``wta`` turns the cache on for every subcommand, in
+``<WTA_CACHE_DIR>/xla`` (default ``~/.cache/wta-jax/xla``), so the second run of a program on a machine loads it (tracing still runs).
 ``WTA_XLA_CACHE=0`` turns it off; a cache folder the user set for JAX (``JAX_COMPILATION_CACHE_DIR``) is kept.
 A cached program is the same compiled code, so results do not change.
 
@@ -29,7 +28,7 @@ def enable_compile_cache(folder: str | None = None) -> str | None:
     if current:  # the user's own choice
         return current
     if folder is None:
-        from preprocessing.scenarios import default_cache_dir
+        from wta_jax.preprocessing.scenarios import default_cache_dir
 
         folder = os.path.join(default_cache_dir(), "xla")
     try:

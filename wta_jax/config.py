@@ -38,6 +38,14 @@ def _base_type(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
+def with_default(helptext: str, default: Any) -> str:
+    """A field's help with its default appended, unless the help already says what ``None`` stands for; ``%``
+    escaped (argparse formats help texts)."""
+    if not (default is None and "default" in helptext):
+        helptext += f" (default: {default})"
+    return helptext.replace("%", "%%")
+
+
 def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[str] = ()) -> None:
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
@@ -46,7 +54,7 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[s
         opt = "--" + f.name.replace("_", "-")
         tp, optional = _base_type(hints[f.name])
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore
-        helptext = (f.metadata.get("help", "") + f" (default: {default})").replace("%", "%%")  # argparse formats it
+        helptext = with_default(f.metadata.get("help", ""), default)
         if tp is bool:
             parser.add_argument(opt, dest=f.name, action=argparse.BooleanOptionalAction, default=default,
                                 help=helptext)
@@ -101,7 +109,7 @@ def config_from_args(cls: type, args: argparse.Namespace, **override: Any) -> An
 
 def add_param_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a model constant of MODEL.md section 1 (value in JSON), repeatable")
+                        help="override a model constant of docs/model.md section 1 (value in JSON), repeatable")
 
 
 def params_from_args(args: argparse.Namespace, base: Params | None = None) -> Params:
@@ -109,14 +117,14 @@ def params_from_args(args: argparse.Namespace, base: Params | None = None) -> Pa
     names = set(d)
     for item in getattr(args, "param", []) or []:
         if "=" not in item:
-            raise SystemExit(f"--param needs NAME=VALUE, got {item!r}")
+            raise ValueError(f"--param needs NAME=VALUE, got {item!r}")
         name, value = item.split("=", 1)
         if name not in names:
-            raise SystemExit(f"--param: unknown constant {name!r}; known: {', '.join(sorted(names))}")
+            raise ValueError(f"--param: unknown constant {name!r}; known: {', '.join(sorted(names))}")
         try:
             d[name] = json.loads(value)
         except ValueError:
-            raise SystemExit(f"--param {name}: value {value!r} is not JSON (numbers, lists like [1,2,3,4])")
+            raise ValueError(f"--param {name}: value {value!r} is not JSON (numbers, lists like [1,2,3,4])") from None
     return Params.from_dict(d)
 
 

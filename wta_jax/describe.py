@@ -1,4 +1,4 @@
-"""A plan as a record and in words: every figure of MODEL.md section 4, its groups, and its units' paths.
+"""A plan as a record and in words: every figure of docs/model.md section 4, its groups, and its units' paths.
 
 :func:`plan_record` turns one scenario's plan into a JSON-ready dict (``plan.json`` of ``wta assign``: it holds
 ``target`` and ``path`` too, so ``wta eval`` and ``wta render`` read it as a plan file); :func:`plan_markdown`
@@ -29,7 +29,7 @@ COST_PARTS = ("time", "threat", "force", "dynamic", "violation")
 
 
 def scenario_arrays(data: Mapping[str, np.ndarray], index: int) -> tuple[Any, Any]:
-    """``(Scenario, Derived)`` of scenario ``index`` of a set (MODEL.md sections 3 and 7)."""
+    """``(Scenario, Derived)`` of scenario ``index`` of a set (docs/model.md sections 3 and 7)."""
     scen = slice_tree(scenarios_from_set(data), index)
     return scen, _derive(scen, set_params(data))
 
@@ -48,7 +48,7 @@ def plan_record(data: Mapping[str, np.ndarray], index: int, target: Sequence[int
                 extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Everything about the plan ``target, path [N]`` (-1 reserve) of scenario ``index`` as a JSON-ready dict.
 
-    Keys: ``target`` and ``path`` (the plan file format of MODEL.md section 7), ``figures`` (section 4),
+    Keys: ``target`` and ``path`` (the plan file format of docs/model.md section 7), ``figures`` (section 4),
     ``cost_parts`` (the weighted terms of ``J``: time, threat, force, dynamic, violation), ``normalisers``,
     ``groups`` (one per target: its units and paths, time, threat, firepower ratio, coverage), ``reserve``
     (unit ids), ``units`` (per unit: type, target, path and the path's metrics) and what ``extra`` adds.

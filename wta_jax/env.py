@@ -1,4 +1,4 @@
-"""The decision process of MODEL.md section 5 as a pure-functional environment (Jumanji style).
+"""The decision process of docs/model.md section 5 as a pure-functional environment (Jumanji style).
 
 One episode assigns the units of one scenario, one unit per step, in a fixed order (``N`` steps). The action
 of a step is ``0`` = reserve, or ``1 + j * L + k`` = target ``j`` by path ``k``. Masked: paths that are not
@@ -13,7 +13,8 @@ Training may shape that cost with ``cover_penalty`` (``kappa``, 0 by default): t
 ``J + kappa * (number of targets short of coverage)``, everywhere it is used (reward, ``J_now``, the options'
 change of cost). The reason: ``lam V`` is proportional to the shortfall, so a target left 1 % short costs
 ``lam * 0.01`` -- less than sending one more unit -- and a policy that learns ``J`` keeps such plans, which
-MODEL.md counts as failures. Every figure the environment reports (``StepInfo.figures``) is MODEL.md's.
+the model counts as failures. Every figure the environment reports (``StepInfo.figures``) is the model's
+(docs/model.md section 4).
 
 :meth:`AssignmentEnv.guarded_mask` is the action mask less the actions after which no feasible plan remains
 (the cover guard, :mod:`wta_jax.guard`): a constraint for decoding, which neither the observation nor the
@@ -251,7 +252,7 @@ class AssignmentEnv:
     def observe(self, state: State) -> Observation:
         scen, der, p = state.scen, state.der, self.params
         # Each option (j, k) changes only target j's group: its terms with unit i added by path k, [K, L].
-        # J separates over targets (MODEL.md section 4), so the change of J is the change of those terms.
+        # J separates over targets (docs/model.md section 4), so the change of J is the change of those terms.
         mask, g, opt = self._mask_and_groups(state)
         i = jnp.minimum(state.step, self.N - 1)
         old, new = self._terms(state, g, i)

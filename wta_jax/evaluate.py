@@ -24,7 +24,7 @@ def gap_to_exact(data, params, target, path, exact) -> dict:
     """Score plans ``target, path [S, N]`` of an :class:`~wta_jax.env.EnvData` against an exact solve.
 
     The gap ``J / J* - 1`` counts only scenarios whose plan is feasible (and where a feasible plan exists);
-    an infeasible plan is a failure (MODEL.md section 4). Returns ``feasible`` (share), ``mean_gap``,
+    an infeasible plan is a failure (docs/model.md section 4). Returns ``feasible`` (share), ``mean_gap``,
     ``median_gap``, ``p90_gap``, ``max_gap`` (NaN when no plan is feasible).
     """
     f = cost_set(data.scen, data.der, params, jnp.asarray(target), jnp.asarray(path))

@@ -7,7 +7,7 @@ so in its ``wta_coordinates`` member and is not RFC 7946 (which allows WGS 84 on
 that fact so callers can warn.
 
 Every feature carries ``kind`` (``"path"``, ``"unit"``, ``"target"``, ``"candidate"``) and the plan's indices
-and names; a path carries the metrics of MODEL.md sections 2 and 3 of its unit on it.
+and names; a path carries the metrics of docs/model.md sections 2 and 3 of its unit on it.
 
 Example:
     >>> doc, lonlat = plan_geojson(data, 0, record)     # doctest: +SKIP
@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from preprocessing.projection import projection_of
+from wta_jax.preprocessing.projection import projection_of
 from wta_jax.describe import short_floats, scenario_arrays
 from wta_jax.io import atomic_write_text, entity_ids
 from wta_jax.params import TYPE_NAMES

@@ -1,7 +1,7 @@
 """The cover guard: which actions still leave a plan in which every target can be covered.
 
 A plan is feasible only when every target ``j`` ends with ``F_j >= z_min Zs[j]`` and ``raw_j <= z_max Zs[j]``
-(MODEL.md section 4). Whether the units still to come *can* achieve that is bin covering (NP-hard), so the
+(docs/model.md section 4). Whether the units still to come *can* achieve that is bin covering (NP-hard), so the
 guard combines two tests, each of them *sound*: an action it masks can never end in a feasible plan. When a
 feasible completion exists some action passes (the environment falls back to its ordinary mask otherwise).
 
@@ -16,13 +16,12 @@ subset ``S_t`` of those units that covers it, so a dynamic programme over the ta
 units used so far (``2^R`` states, each step a union of disjoint sets, on bitsets: :func:`disjoint_unions`),
 finds one when one exists. ``R`` is the largest with ``K (K + 1) 4^R <= DP_BUDGET``, at most ``N - 1``: 6
 units for s1 (every step of an episode is exact), 7 for s2 (steps 2-9 of 10), 6 for s4, 5 for s5. (The
-budget was set for the float programme the bitsets replaced, whose work grew so; a step now costs a tenth
-of that or less. Budgets 4x and 16x larger gave the shipped policy's held-out s2, s4, s5 greedy plans the
-same gaps and feasibility: left as it is.)
+budget was set for a float programme whose work grew so; on bitsets a step costs a tenth of that or less,
+and larger budgets gave the shipped policy's held-out greedy plans the same gaps and feasibility.)
 The later units' links enter each group's zh gain by their best allowed path; the current unit's own link
 by the path of the action: for each target the programme finds the longest link it can bring and still end
-covered (:func:`completion_exists`), so the endgame is exact per action. (An earlier version left the own
-link out, and one s3 greedy plan of 256 ended 1.4 % short of covering a target through it.)
+covered (:func:`completion_exists`), so the endgame is exact per action. (Leaving the own link out lets a
+greedy plan end short of covering a target through it.)
 
 **Before: conditions that every covering completion meets**, for the targets ``S`` still short after the
 action and every subset ``A`` of them:
@@ -43,7 +42,7 @@ onto the actions.
 
 **Before: a preference, not a test.** The conditions are necessary, not sufficient: on s5 a third of the
 guarded greedy plans still ended infeasible. :func:`certified_mask` marks the actions after which the
-*largest-first rule* (MODEL.md section 6's check) still completes a covering -- a sufficient condition -- and
+*largest-first rule* (docs/model.md section 6's check) still completes a covering -- a sufficient condition -- and
 the environment keeps only those where there are any (it can drop an action that could still end feasible,
 so it never empties the mask; s5's guarded greedy plans then ended 64 of 64 feasible).
 """
@@ -198,8 +197,8 @@ def fewest_helpers(p: Params, need: chex.Array, join: chex.Array, unit_type: che
     ``[O, K]`` (``need [O, K]``, ``join [O, N, K]``, ``unit_type [N]``); ``N + 1`` where all of them fall short.
 
     The same as ``1 + #{m : the m largest fall short}`` over the units sorted by firepower, but a unit's ``Z`` is
-    its type's ``atk`` (MODEL.md), so it counts by type, largest first: a sort and a cumulative sum over the
-    units (on XLA's CPU a sort network and an ``N^2`` window sum) were most of the guard's time on s5. Where
+    its type's ``atk`` (docs/model.md section 1), so it counts by type, largest first: a sort and a cumulative
+    sum over the units (on XLA's CPU a sort network and an ``N^2`` window sum) were most of the guard's time on s5. Where
     a count is an integer only within float rounding it takes the smaller (the count condition stays sound).
     """
     n = join.shape[1]
@@ -309,7 +308,7 @@ def constructive_completion(p: Params, zs, raw, hq, short, join, Z, unit_type) -
     """Whether the *largest-first rule* covers every short target: ``[O]`` bool per outcome. A sufficient
     condition (the rule's assignment is a covering completion), unlike :func:`conditions_hold`'s necessary ones.
 
-    The rule (MODEL.md section 6's check that every scenario has a feasible plan): the units still to come,
+    The rule (docs/model.md section 6's check that every scenario has a feasible plan): the units still to come,
     largest raw firepower first, each to the short target it can join (allowed path, ``raw + Z <= z_max Zs``)
     with the largest remaining need; the rest stay in reserve. A target's need is counted in raw firepower
     with the hq it has (``z_min Zs / (1 + hq_gain hq) - raw``): the zh gain is left out (it is never negative),

@@ -1,6 +1,6 @@
 """A gymnasium environment over a scenario set, for RL libraries outside JAX (``pip install "wta-jax[gym]"``).
 
-The same decision process as :class:`wta_jax.env.AssignmentEnv` (MODEL.md section 5), step for step: one unit
+The same decision process as :class:`wta_jax.env.AssignmentEnv` (docs/model.md section 5), step for step: one unit
 a step in a fixed order, action ``0`` = reserve or ``1 + j * L + k`` = target ``j`` by path ``k``, reward
 ``J(before) - J(after)``, so an episode's return is ``lam * z_min * K - J`` of the final plan. The observation is
 the JAX environment's (a ``Dict`` of its fields, ``action_mask`` among them); :meth:`WtaAssignmentEnv.action_masks`
@@ -49,12 +49,12 @@ class WtaAssignmentEnv(gymnasium.Env):
     """gymnasium ``Env`` over the scenarios of a set (a ``.npz`` path or a loaded set).
 
     Args:
-        scenarios: a scenario set file (MODEL.md section 7) or its arrays (:func:`wta_jax.io.load_set`).
-        cover_penalty: the training cost's ``kappa`` (see :mod:`wta_jax.env`); 0: MODEL.md's ``J`` exactly.
+        scenarios: a scenario set file (docs/model.md section 7) or its arrays (:func:`wta_jax.io.load_set`).
+        cover_penalty: the training cost's ``kappa`` (see :mod:`wta_jax.env`); 0: the model's ``J`` exactly.
 
     ``reset(options={"index": i})`` starts scenario ``i``; otherwise a uniform one from the seeded generator.
     At the end of an episode ``info`` holds the final plan (``target``, ``path``) and its ``figures``
-    (MODEL.md section 4: ``J``, ``feasible``, ...).
+    (docs/model.md section 4: ``J``, ``feasible``, ...).
     """
 
     metadata = {"render_modes": []}

@@ -1,4 +1,4 @@
-"""Reading and writing the project's files: scenario sets (MODEL.md section 7), plans (JSON), run records.
+"""Reading and writing the project's files: scenario sets (docs/model.md section 7), plans (JSON), run records.
 
 Every writer writes to a temporary file beside the target and renames it, so a crash never leaves a
 half-written file where a good one was.
@@ -11,8 +11,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from preprocessing.fileio import atomic_write_bytes as _atomic_write_bytes
-from preprocessing.fileio import read_json
+from wta_jax.preprocessing.fileio import atomic_write_bytes as _atomic_write_bytes
+from wta_jax.preprocessing.fileio import read_json
 from wta_jax.params import Params
 
 SET_KEYS = ("unit_type", "unit_pos", "target_pos", "target_fp", "day", "path_valid", "dis", "cong", "exposed",

@@ -1,4 +1,4 @@
-"""MODEL.md sections 3 and 4 in pure JAX: derived per-path quantities, and the cost ``J`` of a plan.
+"""docs/model.md sections 3 and 4 in pure JAX: derived per-path quantities, and the cost ``J`` of a plan.
 
 The one definition of every quantity: the environment, the solvers, the evaluator and the benchmarks all call
 these functions. Shapes: ``N`` units, ``K`` targets, ``L`` paths per pair; a leading ``S`` where a set of
@@ -30,7 +30,7 @@ FEASIBLE_TOL = 1e-5  # V below this counts as 0 (float32 rounding of an exactly 
 
 @struct.dataclass
 class Scenario:
-    """The tensors of one scenario (MODEL.md section 7), as JAX arrays."""
+    """The tensors of one scenario (docs/model.md section 7), as JAX arrays."""
 
     unit_type: chex.Array  # [N] int32, 0 zh, 1 hq, 2 zj, 3 bz
     unit_mask: chex.Array  # [N] bool, False for padding
@@ -68,7 +68,7 @@ class Derived:
 
 @struct.dataclass
 class Figures:
-    """Every figure of a plan (MODEL.md section 4). All scalars."""
+    """Every figure of a plan (docs/model.md section 4). All scalars."""
 
     J: chex.Array
     T: chex.Array

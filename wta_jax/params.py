@@ -1,7 +1,7 @@
-"""The parameter record of MODEL.md section 1: every constant of the model, with its default.
+"""The parameter record of docs/model.md section 1: every constant of the model, with its default.
 
 The record is a frozen dataclass. It travels inside every scenario set as the JSON string ``params_json``
-(MODEL.md section 7), so a set always says which constants made it. This module imports only the standard
+(docs/model.md section 7), so a set always says which constants made it. This module imports only the standard
 library: preprocessing receives the record as a plain dict (``Params().to_dict()``) and never imports
 ``wta_jax``.
 
@@ -18,7 +18,7 @@ import dataclasses
 import json
 from typing import Any, Mapping
 
-# Unit types, in the order MODEL.md indexes every per-type constant.
+# Unit types, in the order docs/model.md section 1 indexes every per-type constant.
 ZH, HQ, ZJ, BZ = 0, 1, 2, 3
 TYPE_NAMES = ("zh", "hq", "zj", "bz")
 

@@ -1,7 +1,6 @@
 """Decoding a trained policy into plans: greedy, or the best of sampled rollouts; batched over scenarios.
 
-Exported parameters (``params.msgpack``) hold the network's parameters with the training config and the
-model constants, so planning needs no training state.
+Planning takes exported parameters (:mod:`wta_jax.policy`), not training state.
 
 Example:
     >>> policy = load_policy("checkpoints/run/params.msgpack")          # doctest: +SKIP
@@ -11,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 from typing import Any
 
@@ -19,22 +17,15 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import serialization
 
 from wta_jax.env import EnvData
 from wta_jax.guard import has_open_steps, step_segments
-from wta_jax.io import WtaFileError, atomic_write_bytes
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
 from wta_jax.rounds import while_time_left
-from wta_jax.training.config import CommonConfig, config_class
+from wta_jax.policy import Policy
 
-# The shipped policy travels inside the package (a byte-identical copy of checkpoints/default/params.msgpack,
-# the default training run's export; a test keeps the two equal), so `wta plan` finds it from any folder.
-DEFAULT_POLICY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "policy", "params.msgpack")
-FORMAT = "wta-jax-policy-v3"  # v2: the later-units set; v3: the targets' short-of-coverage flag
-OLD_FORMATS = ("wta-jax-policy-v1", "wta-jax-policy-v2")
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
 POLISH_BATCH = 256  # scenarios per compiled polishing (or repair) call
 # Guarded rollouts of at least this many episodes run in a few scans (rollout_policy): about twice as fast, and
@@ -42,49 +33,9 @@ POLISH_BATCH = 256  # scenarios per compiled polishing (or repair) call
 SEGMENTED_FROM = 64
 
 
-@dataclasses.dataclass(frozen=True)
-class Policy:
-    config: CommonConfig  # the training config of its algorithm (its network() decodes)
-    params: Any  # the network's parameter tree
-
-    @property
-    def network(self):
-        return self.config.network()
-
-
-def export_policy(path: str, config: CommonConfig, params: Any, extra: dict | None = None) -> None:
-    """Write ``params.msgpack``: parameters, training config and provenance, readable without training code."""
-    blob = {"format": FORMAT, "train_config": json.dumps(dataclasses.asdict(config)),
-            "extra": json.dumps(extra or {}), "params": serialization.to_state_dict(jax.device_get(params))}
-    atomic_write_bytes(path, serialization.msgpack_serialize(blob))
-
-
-def load_policy(path: str | None = None) -> Policy:
-    """Exported parameters from ``path``; ``None``: the shipped policy (:data:`DEFAULT_POLICY`)."""
-    path = DEFAULT_POLICY if path is None else path
-    if not os.path.exists(path):
-        raise WtaFileError(f"parameter file {path} does not exist")
-    try:
-        with open(path, "rb") as fh:
-            blob = serialization.msgpack_restore(fh.read())
-    except Exception as exc:  # msgpack raises several kinds for damaged files
-        raise WtaFileError(f"cannot read parameter file {path}: {exc}") from exc
-    if isinstance(blob, dict) and blob.get("format") in OLD_FORMATS:
-        raise WtaFileError(f"{path} was written by an earlier wta-jax ({blob['format']}) whose network reads "
-                           f"another observation; retrain it with this version ({FORMAT})")
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    fields = json.loads(blob["train_config"])  # v3 files carry every field of their algorithm's config
-    try:
-        cfg = config_class(fields.get("algo", "gsppo"))(**fields)
-    except (TypeError, ValueError) as exc:
-        raise WtaFileError(f"{path}: its training config does not fit this wta-jax: {exc}") from exc
-    return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
-
 
 SAMPLING = ("target", "joint")
-# Of the target branch; chosen for the shipped policy on validation sets (best of 64 on s1 / s2 at T = 1, 2, 3, 5,
-# 10: 0.38 / 0.75, 0.21 / 0.57, 0.20 / 0.66, 0.24 / 0.98, 0.50 / 1.80 %; experiments/results/best_of_64.md).
+# Of the target branch; chosen for the shipped policy on validation sets (docs/measurements.md).
 SAMPLE_TEMPERATURE = 2.0
 
 
@@ -321,10 +272,8 @@ def _guarded_greedy(policy: Policy, p: Params, data: EnvData, index: np.ndarray,
         target[part], path[part] = np.asarray(t)[:part.size], np.asarray(q)[:part.size]
 
 
-# Polishing: iterated descent (wta_jax.solvers.search.iterated_descent), tuned on validation sets by
-# experiments/polish_tuning.py (results/polish_tuning.md): 16 starts, then 8 chains x 8 kicks of 2 / 3 / 4 / 6
-# units, 0.25 / 0.11 / 0.06 / 0.04 % on valid_s1_256_555 (annealing from a low temperature, 8 x 300: 0.42 %);
-# 0.66 / 0.54 / 0.43 % for 3 / 4 / 6 on valid_s2_128_555: 4 is the default, larger kicks cost more time.
+# Polishing: iterated descent (wta_jax.solvers.search.iterated_descent), its budget tuned on validation sets
+# (docs/design.md): 16 starts, then 8 chains x 8 kicks of 4 units each (larger kicks cost more time).
 POLISH_CHAINS, POLISH_KICKS, POLISH_KICK = 8, 8, 4
 
 

@@ -8,8 +8,8 @@ then held fixed (``stop_gradient``). One update is :mod:`wta_jax.agents.sac`'s w
 * critics: :class:`~wta_jax.agents.networks.OptionQ` with :class:`~wta_jax.agents.networks.BatchRenorm`
   before each hidden activation of the head (``critic_norm``); no target critics, no Polyak step;
 * the policy and the temperature are updated every ``policy_delay`` critic steps (default 1, not the
-  authors' 3: a short run has only 4 critic steps per 1,792 env steps, and the delay left its actor a third of
-  them; validation gap 19.12 against 24.45 % at the default budget), reading the critics normalised by the
+  authors' 3: a short run has few critic steps, and the delay left its actor a third of them; the measured
+  effect is in docs/design.md), reading the critics normalised by the
   minibatch's own statistics (``actor_stats``; the authors read them in inference mode);
 * Adam with ``beta1 = adam_b1`` (0.5, the authors' choice) for every network;
 * batch renormalisation behaves as batch normalisation for its first ``brn_warmup`` share of the run's
@@ -30,10 +30,8 @@ collapsed to all-reserve plans.
 its last unit, and the "next state" of the last step is the finished plan: no decision is taken there, its
 ``Q`` is never bootstrapped from (``1 - terminal`` is 0) and so no loss anchors it, yet counted in the joint
 batch it is one state in ``N`` of the next states' statistics. Counted, every normalised design diverged
-after a hundred-odd updates (in 300-update runs the training ``J`` fell below 2.5 by update 100, then rose to
-8.8-10.7 over the last 10 updates, critic loss 2.4-4.5; greedy plans 47-101 % above the optimum at 1.79 M
-steps); left out, the same critic trains as smoothly as one without normalisation (``J`` 1.31, critic loss
-0.007 over the last 10 of 300 updates): ``experiments/results/crossq_design_300.md``. In the authors' tasks
+after a hundred-odd updates; left out, the same critic trains as smoothly as one without normalisation
+(docs/design.md gives the runs). In the authors' tasks
 a terminal observation is a real state of the system, one the critic also meets as a current state.
 
 An ablation, not CrossQ: ``target_tau > 0`` bootstraps from Polyak-averaged copies of the critics' weights
@@ -43,6 +41,7 @@ itself). It asks whether the missing target network lets one minibatch shock the
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import chex
@@ -60,6 +59,49 @@ from wta_jax.agents.sac import (init_soft, make_act, next_soft_value, policy_and
 from wta_jax.agents.sac import DIAGNOSTICS as SAC_DIAGNOSTICS, METRICS as SAC_METRICS
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
+from wta_jax.agents.base import ALGO_HELP
+from wta_jax.agents.registry import ALGOS
+from wta_jax.agents.sac import SoftConfig
+from wta_jax.config import _f
+
+
+@dataclasses.dataclass(frozen=True)
+class CrossQConfig(SoftConfig):
+    """CrossQ adapted to discrete actions."""
+
+    algo: str = _f("crossq", ALGO_HELP, list(ALGOS))
+    updates: int = _f(800, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
+    policy_delay: int = _f(1, "critic steps per policy and temperature step (the authors' 3 leaves a short run's "
+                              "actor few steps)")
+    brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
+                                "batch normalisation")
+    brn_momentum: float = _f(0.99, "momentum of the running statistics")
+    critic_norm: str = _f("shared", "batch renormalisation in the critics: 'shared' (the reserve is one more option "
+                                    "of the normalised hidden layer, one output layer), 'separate' (the reserve "
+                                    "and option layers normalised apart) or 'none' (SAC without target networks, "
+                                    "an ablation)", ["shared", "separate", "none"])
+    norm_weights: bool = _f(False, "statistics of the normalised option layer over the actions of the loss, (s, a) "
+                                   "and (s', a' ~ pi), as CrossQ's (s, a) batches, instead of over every legal "
+                                   "action")
+    norm_terminal: bool = _f(False, "terminal next states count in the critics' normalisation statistics "
+                                    "(off by default: their Q is never bootstrapped from, so nothing anchors it)")
+    actor_stats: str = _f("batch", "statistics the policy step reads the critics with: 'batch' (the minibatch's "
+                                   "own), 'joint' (the joint batch of current and next observations) or "
+                                   "'running' (inference mode)", ["batch", "joint", "running"])
+    target_tau: float = _f(0.0, "an ablation, not CrossQ: 0 bootstraps from the critics being trained (CrossQ's "
+                                "way); above 0, from Polyak-averaged copies of them (this step), passed through "
+                                "the same joint batch")
+
+    ALGOS = ("crossq",)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 <= self.target_tau <= 1.0:
+            raise ValueError(f"target_tau must be in [0, 1], not {self.target_tau}")
+
+
+CONFIG = CrossQConfig
 
 METRICS = SAC_METRICS  # its metrics.csv columns are SAC's (written by sac.soft_metrics)
 DIAGNOSTICS = SAC_DIAGNOSTICS

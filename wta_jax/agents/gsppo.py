@@ -20,11 +20,12 @@ The variants differ only in configuration: ``gsppo`` (EHR + NPE), ``ppo`` (no re
 ``ppo-ehr`` (EHR, no NPE) and ``ppo-npe`` (NPE, no EHR).
 
 Example:
-    >>> train = make_train(TrainConfig(updates=10), Params())   # doctest: +SKIP
+    >>> train = make_train(GsppoConfig(updates=10), Params())   # doctest: +SKIP
     >>> runner, metrics = jax.jit(train)(jax.random.PRNGKey(0), env_data)  # doctest: +SKIP
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import chex
@@ -40,7 +41,70 @@ from wta_jax.agents.imitation import imitation_loss, sample_expert
 from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
-from wta_jax.training.config import TrainConfig
+from wta_jax.agents.base import CommonConfig
+from wta_jax.config import _f
+
+
+@dataclasses.dataclass(frozen=True)
+class GsppoConfig(CommonConfig):
+    """GSPPO and its ablations: PPO with the EHR (GRU memory) and NPE."""
+
+    num_steps: int = _f(28, "rollout length per update (steps per environment)")
+    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)")
+    update_epochs: int = _f(4, "PPO epochs per update")
+    num_minibatches: int = _f(4, "minibatches per epoch")
+    gae_lambda: float = _f(0.95, "GAE lambda")
+    clip_eps: float = _f(0.2, "PPO clip")
+    vf_coef: float = _f(0.5, "value-loss weight")
+    ent_start: float = _f(0.02, "entropy bonus at the first update")
+    ent_end: float = _f(0.001, "entropy bonus at the last update")
+    lr_start: float = _f(1e-3, "learning rate at the first update")
+    lr_end: float = _f(1e-4, "learning rate at the last update")
+    npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included): the share of a fresh initialisation "
+                                  "mixed in after every update (docs/design.md says why 1e-3)")
+    npe_policy: float = _f(1e-3, "NPE beta of the policy head")
+    npe_value: float = _f(1e-3, "NPE beta of the value head")
+    layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
+    imitation_coef: float = _f(0.0, "weight of a behaviour-cloning term beside the PPO loss: the cross-entropy of "
+                                    "the training sets' exact plans' actions (solved once and cached beside each "
+                                    "set; wta_jax.agents.imitation), on one minibatch of plans per update; 0: "
+                                    "pure RL")
+
+    ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.num_steps % self.seq_len:
+            raise ValueError(f"seq_len {self.seq_len} must divide num_steps {self.num_steps}")
+        if (self.num_envs * (self.num_steps // self.seq_len)) % self.num_minibatches:
+            raise ValueError("num_minibatches must divide the number of sequences (num_envs * num_steps / seq_len)")
+        if self.imitation_coef < 0:
+            raise ValueError(f"imitation_coef must be >= 0, not {self.imitation_coef}")
+
+    def env_steps_per_update(self, n_units: int) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def recurrent(self) -> bool:
+        return self.algo in ("gsppo", "ppo-ehr")
+
+    @property
+    def use_npe(self) -> bool:
+        return self.algo in ("gsppo", "ppo-npe")
+
+    @property
+    def npe_betas(self) -> dict[str, float]:
+        if not self.use_npe:
+            return {}
+        return {"encoder": self.npe_encoder, "policy": self.npe_policy, "value": self.npe_value}
+
+    def network(self):
+        from wta_jax.agents.networks import ActorCritic
+
+        return ActorCritic(hidden=self.hidden, recurrent=self.recurrent, layer_norm=self.layer_norm)
+
+
+CONFIG = GsppoConfig
 
 METRICS = ("entropy", "actor_loss", "value_loss", "approx_kl", "lr", "ent_coef", "imitation_ce") + DIAGNOSTICS
 CURVES = ("mean_final_J", "feasible_share", "entropy", "value_loss")
@@ -73,21 +137,21 @@ class RunnerState:
     update: chex.Array  # [] int32, updates done
 
 
-def schedules(cfg: TrainConfig, update: chex.Array) -> tuple[chex.Array, chex.Array]:
+def schedules(cfg: GsppoConfig, update: chex.Array) -> tuple[chex.Array, chex.Array]:
     """Learning rate and entropy bonus of an update: linear from start to end (Algorithm 3, line 4)."""
     frac = jnp.clip(update / jnp.maximum(cfg.updates - 1, 1), 0.0, 1.0)
     return (cfg.lr_start + frac * (cfg.lr_end - cfg.lr_start),
             cfg.ent_start + frac * (cfg.ent_end - cfg.ent_start))
 
 
-def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+def make_optimizer(cfg: GsppoConfig) -> optax.GradientTransformation:
     """Adam with global-norm clipping; the learning rate follows :func:`schedules`, constant within an update."""
     per_update = cfg.update_epochs * cfg.num_minibatches
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
                        optax.adam(learning_rate=lambda count: schedules(cfg, count // per_update)[0], eps=1e-5))
 
 
-def gae(cfg: TrainConfig, traj: Transition, last_value: chex.Array) -> tuple[chex.Array, chex.Array]:
+def gae(cfg: GsppoConfig, traj: Transition, last_value: chex.Array) -> tuple[chex.Array, chex.Array]:
     """Generalised advantage estimates and value targets, ``[T, E]`` each."""
 
     def body(carry, t):
@@ -101,7 +165,7 @@ def gae(cfg: TrainConfig, traj: Transition, last_value: chex.Array) -> tuple[che
     return adv, adv + traj.value
 
 
-def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
+def make_train(cfg: GsppoConfig, params_model: Params) -> Callable:
     """``train(key, data) -> (runner_state, metrics)``: the whole training in one scan (jit it)."""
     init, update = make_parts(cfg, params_model)
 
@@ -112,11 +176,11 @@ def make_train(cfg: TrainConfig, params_model: Params) -> Callable:
     return train
 
 
-def make_parts(cfg: TrainConfig, params_model: Params) -> tuple[Callable, Callable]:
+def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callable]:
     """``init(key, data) -> RunnerState`` and ``update(runner, data, npe_scale=1) -> (runner, metrics)`` (one
     update; ``npe_scale`` multiplies the configured NPE betas and may be traced).
 
-    The environment is the policy's own (:meth:`TrainConfig.policy_env`: the training penalty weight and the
+    The environment is the policy's own (:meth:`GsppoConfig.policy_env`: the training penalty weight and the
     cover penalty); ``data`` holds derived quantities that do not depend on either.
     """
     net = cfg.network()

@@ -80,7 +80,7 @@ def completion_labels(env_data, p, target: np.ndarray, path: np.ndarray, num_pat
     next step too).
     ``progress``: a label for a progress line on stderr (as :func:`wta_jax.solvers.solve`'s), or None.
     """
-    from preprocessing.progress import Progress
+    from wta_jax.preprocessing.progress import Progress
     from wta_jax.solvers import _numpy_scenario
     from wta_jax.solvers.exact import solve_exact
 

@@ -36,6 +36,7 @@ memory-free context.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import chex
@@ -51,6 +52,41 @@ from wta_jax.agents.replay import (Transition, buffer_size, episode_metrics, exa
                                    gate, gather, make_buffer, masked_argmax, observe, probe_observations, strong)
 from wta_jax.env import EnvData, Observation
 from wta_jax.params import Params
+from wta_jax.agents.base import ALGO_HELP
+from wta_jax.agents.registry import ALGOS
+from wta_jax.agents.replay import ReplayConfig
+from wta_jax.config import _f
+
+
+@dataclasses.dataclass(frozen=True)
+class RainbowConfig(ReplayConfig):
+    """Rainbow DQN."""
+
+    algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
+    n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
+    num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
+    v_min: float = _f(-2.0, "lowest atom, a final cost of the policy's environment")
+    v_max: float = _f(64.0, "highest atom (costs above count as v_max); the all-reserve plan costs lam z_min K + "
+                            "kappa K: 40 on s1, 60 on s2 with the default constants")
+    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's own is 0.5)")
+    per_alpha: float = _f(0.5, "priority exponent of the replay")
+    per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1")
+    target_every: int = _f(25, "updates between copies of the online network to the target")
+
+    ALGOS = ("rainbow",)
+
+    @property
+    def stochastic(self) -> bool:
+        return False
+
+    def network(self):
+        return RainbowQ(hidden=self.hidden, num_atoms=self.num_atoms, v_min=self.v_min, v_max=self.v_max,
+                        sigma0=self.noisy_sigma)
+
+
+CONFIG = RainbowConfig
 
 # Plasticity diagnostics of the Q network (its encoder's layers; the head's groups: encoder and the rest) every
 # update (wta_jax.agents.diagnostics).

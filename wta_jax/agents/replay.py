@@ -26,6 +26,7 @@ Example:
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, NamedTuple
 
 import chex
@@ -33,6 +34,34 @@ import jax
 import jax.numpy as jnp
 
 from wta_jax.env import AssignmentEnv, Observation, State, mean_where, normalised_reward
+from wta_jax.agents.base import CommonConfig
+from wta_jax.config import _f
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig(CommonConfig):
+    """What the off-policy baselines share. One update runs one whole episode in each environment
+    (``num_envs * N`` steps), stores its transitions, then takes ``grad_steps`` gradient steps."""
+
+    num_envs: int = _f(256, "environments, one whole episode each per update")
+    updates: int = _f(2000, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    max_grad_norm: float = _f(10.0, "gradient clipping")
+    lr: float = _f(1e-3, "learning rate (Adam) of every network")
+    buffer_size: int = _f(100_000, "replay buffer capacity (transitions)")
+    batch_size: int = _f(256, "minibatch size")
+    grad_steps: int = _f(16, "gradient steps per update (fewer leave each transition replayed less than once "
+                             "and the networks under-trained; docs/measurements.md)")
+    learning_starts: int = _f(5_000, "environment steps before the first gradient step")
+
+    ALGOS = ("rainbow", "sac", "crossq")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.buffer_size < self.batch_size:
+            raise ValueError(f"buffer_size {self.buffer_size} must be at least batch_size {self.batch_size}")
+
+    def env_steps_per_update(self, n_units: int) -> int:
+        return self.num_envs * n_units
 
 
 class Compact(NamedTuple):
@@ -57,7 +86,7 @@ class Transition(NamedTuple):
 
 
 class EpisodeStats(NamedTuple):
-    """Of the ``E`` episodes an update ran, ``[E]`` each: return, final ``J`` (MODEL.md's), feasibility and the
+    """Of the ``E`` episodes an update ran, ``[E]`` each: return, final ``J`` (the model's), feasibility and the
     normalised reward ``-(J / J* - 1)`` (NaN where the set holds no optimum)."""
 
     ret: chex.Array

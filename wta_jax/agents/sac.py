@@ -23,8 +23,7 @@ One update:
      The flat entropy of a target with ``L`` near-equal paths is up to ``log L`` more than the reserve's
      (one action), so its soft value pays ``alpha log L`` more for sending a unit than for keeping it;
      the branch entropy, and its target ``share * log(legal choices)``, do not. Measured, that bias is not
-     what keeps these policies short of reserves (``experiments/results/soft_entropy.md``): flat is the
-     default;
+     what keeps these policies short of reserves (docs/design.md): flat is the default;
    * targets: ``Qbar <- (1 - tau) Qbar + tau Q``.
 
 The critics read the option encoder and predict the final cost per action, ``Q = J_now - f(s, a)`` (see
@@ -33,6 +32,7 @@ actor; greedy decoding takes its most likely legal action, ``--samples`` draws f
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import chex
@@ -48,6 +48,64 @@ from wta_jax.agents.replay import (buffer_size, episode_metrics, example_transit
                                    strong)
 from wta_jax.env import EnvData
 from wta_jax.params import Params
+from wta_jax.agents.base import ALGO_HELP
+from wta_jax.agents.registry import ALGOS
+from wta_jax.agents.replay import ReplayConfig
+from wta_jax.config import _f
+
+
+@dataclasses.dataclass(frozen=True)
+class SoftConfig(ReplayConfig):
+    """What discrete SAC and CrossQ share: the actor, the twin critics and the temperature."""
+
+    critic_hidden: int = _f(64, "width of the critics")
+    init_alpha: float = _f(0.01, "initial temperature")
+    target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
+    entropy: str = _f("flat", "the entropy regularised: of the flattened action ('flat') or of the choice alone, "
+                              "reserve or which target ('branch'; target: share of log(legal choices))",
+                      ["flat", "branch"])
+    n_step: int = _f(1, "n of the critics' n-step soft targets (rewards of n steps, cut at episode ends, then the "
+                        "soft value of the state n steps on; the entropy of the states between is left out)")
+    actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean",
+                      ["min", "mean"])
+    actor_loss: str = _f("forward-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
+                                       "softmax(Q / alpha) ('reverse-kl'; its gradient vanishes on actions the "
+                                       "actor has ruled out) or the forward KL, the cross-entropy of that policy "
+                                       "('forward-kl')", ["reverse-kl", "forward-kl"])
+    explore: float = _f(0.0, "share of the rollout's actions drawn as a uniformly random legal choice (reserve or "
+                             "a target, then one of its legal paths) instead of from the policy; the critics' "
+                             "targets stay the policy's")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 <= self.explore < 1.0:
+            raise ValueError(f"explore must be in [0, 1), not {self.explore}")
+        if self.actor_loss not in ("reverse-kl", "forward-kl"):
+            raise ValueError(f"unknown actor_loss {self.actor_loss!r}; choose reverse-kl or forward-kl")
+
+    def network(self):
+        from wta_jax.agents.networks import Actor
+
+        return Actor(hidden=self.hidden)
+
+
+@dataclasses.dataclass(frozen=True)
+class SACConfig(SoftConfig):
+    """Discrete SAC."""
+
+    algo: str = _f("sac", ALGO_HELP, list(ALGOS))
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    tau: float = _f(0.005, "Polyak step of the target critics")
+
+    ALGOS = ("sac",)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 0.0 < self.tau <= 1.0:  # 0 would freeze the targets at their initial weights
+            raise ValueError(f"tau must be in (0, 1], not {self.tau}")
+
+
+CONFIG = SACConfig
 
 # Plasticity diagnostics of the actor (its layers as GSPPO's, no value head), the critics' dormant share, and
 # the norms of the actor's groups and of the twin critics (wta_jax.agents.diagnostics), every update.
@@ -108,7 +166,7 @@ def twin_q(q: chex.Array, how: str = "min") -> chex.Array:
     """What the policy reads of the twin critics ``q [2, B, A]``: their minimum (SAC's clipped double Q) or their
     mean (``actor_q="mean"``: the minimum is the more pessimistic where the twins disagree, which is where
     an action is rarely taken; measured, it did not change how many units the policies keep in reserve,
-    ``experiments/results/soft_actor_q.md``)."""
+    docs/design.md)."""
     if how not in ("min", "mean"):
         raise ValueError(f"unknown twin reduction {how!r}; choose min or mean")
     return q.min(0) if how == "min" else q.mean(0)
@@ -133,9 +191,9 @@ def boltzmann_cross_entropy(logp: chex.Array, q: chex.Array, mask: chex.Array, a
 
     SAC's actor loss (:func:`actor_loss`) is the *reverse* KL ``KL(pi || p*)``: its gradient in the logit of
     action ``a`` is ``pi(a) (log pi(a) - log p*(a) - KL)``, which vanishes with ``pi(a)`` -- an action the
-    actor has all but ruled out stays ruled out whatever the critics learn of it. Measured here: after 300
-    updates SAC's critics rate keeping the zh in reserve best at the first step of 80 % of the validation
-    scenarios, while the actor gives it ``e^-20`` (``experiments/results/soft_reserve_probe.md``). The forward
+    actor has all but ruled out stays ruled out whatever the critics learn of it: in a short run SAC's critics
+    rated keeping the zh in reserve best at the first step of most validation scenarios while the actor all
+    but ruled it out (docs/design.md). The forward
     KL's gradient is ``pi(a) - p*(a)``: it pulls up every action the critics rate, however unlikely it is.
 
     Example:

@@ -65,7 +65,7 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
         opt = np.full(s_count, np.inf)
         bar = None
         if progress:
-            from preprocessing.progress import Progress
+            from wta_jax.preprocessing.progress import Progress
 
             bar = Progress(s_count, progress, unit="scen")
         for s in range(s_count):

@@ -1,6 +1,6 @@
 """The exact solver: the least ``J`` over feasible plans, by dynamic programming over subsets of units.
 
-Once the groups are fixed the cost separates over targets (MODEL.md section 4)::
+Once the groups are fixed the cost separates over targets (docs/model.md section 4)::
 
     J = sum_j g_j(G_j),   g_j(G) = b1 t_j / T0 + sum_{i in G} (b2 m_i / M0 + b4 de_i / De0)
                                    + b3 (raw_j - eta max(0, F_j - Zs_j)) / S0

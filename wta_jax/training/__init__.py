@@ -1,2 +1,2 @@
-"""What every training algorithm uses: the configuration (``config.py``) and the driver (``driver.py``:
-seeds vmapped, chunks, orbax checkpoints, resume, metrics, learning curve, export)."""
+"""What every training algorithm uses: the pipeline from scenario sets to training inputs (``pipeline.py``) and
+the driver (``driver.py``: seeds vmapped, chunks, orbax checkpoints, resume, metrics, learning curve, export)."""

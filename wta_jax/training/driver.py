@@ -27,9 +27,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from wta_jax.env import EnvData
 from wta_jax.io import atomic_write_text
 from wta_jax.params import Params
-from wta_jax.plan import export_policy
-from wta_jax import agents
-from wta_jax.training.config import CommonConfig
+from wta_jax.policy import export_policy
+from wta_jax.agents import registry
+from wta_jax.agents.base import CommonConfig
 
 # The columns of every algorithm's metrics.csv; each algorithm adds its own (its module's METRICS).
 BASE_COLUMNS = ("seed", "update", "env_steps", "episodes", "mean_return", "mean_final_J", "feasible_share",
@@ -40,7 +40,7 @@ ENV_FIELDS = {"env_state", "obs", "h", "last_done", "ep_return"}
 
 
 def metric_columns(cfg: CommonConfig) -> tuple[str, ...]:
-    return BASE_COLUMNS + tuple(agents.get(cfg.algo).METRICS)
+    return BASE_COLUMNS + tuple(registry.get(cfg.algo).METRICS)
 
 
 def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> tuple[CommonConfig, int]:
@@ -97,7 +97,7 @@ def shard_runner(runner, seeds_axis: bool):
 def programs(cfg: CommonConfig, params_model: Params, chunk: int):
     """The jitted ``init`` and ``chunk`` programs of a config (vmapped over seeds), made once per process:
     an interrupted run resumed in the same process, or a sweep that repeats a config, compiles nothing anew."""
-    init, update = agents.get(cfg.algo).make_parts(cfg, params_model)
+    init, update = registry.get(cfg.algo).make_parts(cfg, params_model)
 
     def run_chunk(runner, data):
         return jax.lax.scan(lambda r, _: update(r, data), runner, None, chunk)
@@ -298,7 +298,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     seed0 = [r for r in rows if r["seed"] == 0]
     known = any(np.isfinite(r.get("normalised_reward", np.nan)) for r in seed0)  # the set holds optima
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
-                  keys=tuple(agents.get(cfg.algo).CURVES) + (("normalised_reward",) if known else ()),
+                  keys=tuple(registry.get(cfg.algo).CURVES) + (("normalised_reward",) if known else ()),
                   title=f"{cfg.algo}: per-update metrics (seed 0 of {seeds})")
     if "dormant_unit" in columns:
         render_diagnostics(seed0, os.path.join(out, "diagnostics.png"),

@@ -1,0 +1,66 @@
+"""``wta train``: train an algorithm on scenario sets (prepared here, or given) and export its policy.
+
+The options are the union of every algorithm's config fields (:mod:`wta_jax.agents.registry`); a run takes
+its ``--algo``'s class and defaults, and an option of another algorithm is an error.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from wta_jax.agents.registry import config_class, config_classes
+from wta_jax.config import _f, config_from_args
+
+PARAMS = False  # whether it takes --param NAME=VALUE (model constants)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    family: str = _f("s1", "scenario family of the prepared training set; several, comma-separated (s1,s2,s3), "
+                           "train on all sizes at once (padded to the largest, every update draws from all)")
+    set: tuple[str, ...] = _f((), "training set(s) (.npz); several are padded to a common size and trained on "
+                                  "together; default: prepare one per --family on --map")
+    map: str | None = _f(None, "map for the prepared training set (default: the bundled map)")
+    count: int = _f(1000, "scenarios in each prepared training set")
+    set_seed: int = _f(0, "seed of the prepared training set")
+    seeds: int = _f(1, "independent training seeds, vmapped in one program")
+    seed: int = _f(0, "base random seed")
+    out: str = _f("checkpoints/run", "run folder")
+    resume: bool = _f(False, "continue from the last checkpoint in --out")
+    chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
+    distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
+    init: str | None = _f(None, "start from these exported parameters (a params.msgpack of the same algorithm and "
+                                "network); the optimiser starts afresh")
+    optima: str = _f("auto", "exact optima of the training scenarios, for the normalised_reward column of "
+                             "metrics.csv: auto (solved once where the exact solver handles the set, cached "
+                             "beside it as <set>.optima.npz), off (the column holds NaN)", ["auto", "off"])
+
+    union_configs = staticmethod(config_classes)  # every algorithm's config fields are options too
+
+
+def run(cfg: Config, args: argparse.Namespace) -> int:
+    from wta_jax.training.pipeline import prepare_sets, training_inputs
+
+    algo = getattr(args, "algo", "gsppo")
+    cls = config_class(algo)
+    own = {f.name for f in dataclasses.fields(cls)}
+    foreign = sorted(({f.name for c in config_classes() for f in dataclasses.fields(c)} - own) & set(vars(args)))
+    if foreign:
+        raise ValueError(f"--algo {algo} has no option {', '.join('--' + n.replace('_', '-') for n in foreign)}")
+    train_cfg = config_from_args(cls, args)
+    set_paths, record = list(cfg.set), {}
+    if not set_paths:  # drawn before JAX's runtime starts: the workers are forked
+        set_paths, record["prepared_set"] = prepare_sets(cfg.family, cfg.count, cfg.set_seed, cfg.map, cfg.out)
+    import jax
+
+    if cfg.distributed:
+        jax.distributed.initialize()
+    from wta_jax.training.driver import train_run
+
+    params, env_data, inputs, init_params = training_inputs(train_cfg, set_paths, cfg.optima, cfg.init)
+    record.update(inputs)
+    summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
+                        resume=cfg.resume, record=record, init_params=init_params)
+    print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "
+          f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
+    return 0
