@@ -15,7 +15,7 @@ PARAMS = True  # whether it takes --param NAME=VALUE (model constants)
 @dataclasses.dataclass(frozen=True)
 class Config:
     map: str | None = _f(None, "map: .shp, .geojson or a raster image; default the bundled Helsinki map")
-    family: str = _f("s1", "scenario family (MODEL.md section 6)", ["s1", "s2", "s3", "s4", "s5"])
+    family: str = _f("s1", "scenario family (docs/model.md section 6)", ["s1", "s2", "s3", "s4", "s5"])
     count: int = _f(100, "number of scenarios")
     seed: int = _f(0, "random seed")
     out: str = _f("scenarios.npz", "output scenario set (.npz)")
