@@ -58,10 +58,11 @@ def _project_polygons(polygons: list[list[np.ndarray]]) -> tuple[list[list[np.nd
     return out, crs
 
 
-def _finish(polygons: list[list[np.ndarray]], crs: dict[str, Any], name: str, lonlat: bool) -> Footprints:
+def _finish(polygons: list[list[np.ndarray]], crs: dict[str, Any], name: str, lonlat: bool,
+            path: str = "") -> Footprints:
     polygons = [p for p in polygons if p and len(p[0]) >= 3]
     if not polygons:
-        raise MapError(f"map {name!r} holds no building polygon (empty map)")
+        raise MapError(f"{path or 'map ' + repr(name)}: holds no building polygon (empty map)")
     if lonlat:
         polygons, proj = _project_polygons(polygons)
         crs = {**crs, **proj}
@@ -134,7 +135,7 @@ def read_shapefile(path: str) -> Footprints:
                 crs["scaled_to_metres_by"] = unit
     elif polygons and _looks_lonlat([r for p in polygons for r in p]):
         lonlat = True
-    return _finish(polygons, crs, name, lonlat)
+    return _finish(polygons, crs, name, lonlat, path)
 
 
 # --------------------------------------------------------------------------------------------- GeoJSON
@@ -145,36 +146,51 @@ def read_geojson(path: str) -> Footprints:
             doc = json.load(fh)
     except (OSError, ValueError) as exc:
         raise MapError(f"cannot read GeoJSON {path}: {exc}") from exc
-    geoms: list[dict] = []
+    if not isinstance(doc, dict):
+        raise MapError(f"GeoJSON {path}: the document must be an object (a FeatureCollection, a Feature or a "
+                       f"geometry), not a {type(doc).__name__}")
+    geoms: list = []
     if doc.get("type") == "FeatureCollection":
-        geoms = [f.get("geometry") or {} for f in doc.get("features", [])]
+        features = doc.get("features", [])
+        if not isinstance(features, list):
+            raise MapError(f"GeoJSON {path}: 'features' must be a list")
+        geoms = [f.get("geometry") or {} if isinstance(f, dict) else None for f in features]
     elif doc.get("type") == "Feature":
         geoms = [doc.get("geometry") or {}]
     else:
         geoms = [doc]
     polygons: list[list[np.ndarray]] = []
     kinds = set()
-    for g in geoms:
+    for index, g in enumerate(geoms):
+        if not isinstance(g, dict):
+            raise MapError(f"GeoJSON {path}: feature {index} is not an object with a geometry")
         kind = g.get("type")
-        kinds.add(kind)
-        if kind == "Polygon":
-            polys = [g["coordinates"]]
-        elif kind == "MultiPolygon":
-            polys = g["coordinates"]
-        else:
+        kinds.add(kind if isinstance(kind, str) else None)
+        if kind not in ("Polygon", "MultiPolygon"):
             continue
-        for rings in polys:
-            arrs = [np.asarray(r, dtype=np.float64)[:, :2] for r in rings if len(r) >= 3]
-            if arrs:
-                polygons.append(arrs)
+        try:
+            polys = [g["coordinates"]] if kind == "Polygon" else list(g["coordinates"])
+            for rings in polys:
+                arrs = [np.asarray(r, dtype=np.float64)[:, :2] for r in rings if len(r) >= 3]
+                for a in arrs:
+                    if a.ndim != 2 or a.shape[1] != 2 or not np.isfinite(a).all():
+                        raise ValueError("a ring must be a list of finite [x, y] positions")
+                if arrs:
+                    polygons.append(arrs)
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise MapError(f"GeoJSON {path}: feature {index} ({kind}) has malformed coordinates: {exc}") from exc
+    if not polygons and kinds & {"Polygon", "MultiPolygon"}:
+        raise MapError(f"GeoJSON {path}: no polygon has a ring of at least 3 positions")
     if not polygons and kinds - {None}:
         raise MapError(f"GeoJSON {path} holds {sorted(k for k in kinds if k)} geometries; building footprints "
                        f"must be Polygon or MultiPolygon")
-    crs_name = str(((doc.get("crs") or {}).get("properties") or {}).get("name", ""))
+    crs = doc.get("crs") if isinstance(doc.get("crs"), dict) else {}
+    props = crs.get("properties") if isinstance(crs.get("properties"), dict) else {}
+    crs_name = str(props.get("name", ""))
     projected = bool(crs_name) and not any(s in crs_name.upper() for s in ("CRS84", "4326"))
     lonlat = (not projected) and bool(polygons) and _looks_lonlat([r for p in polygons for r in p])
     crs = {"kind": "projected" if projected or not lonlat else "geographic", "name": crs_name}
-    return _finish(polygons, crs, name, lonlat)
+    return _finish(polygons, crs, name, lonlat, path)
 
 
 def read_footprints(path: str) -> Footprints:

@@ -1,9 +1,9 @@
 """Base metrics of every path (docs/model.md section 2, step 6): ``dis``, ``cong``, ``exposed``, ``danger``.
 
 Each segment of a path is sampled at the midpoints of ``n = ceil(length / res_m)`` equal pieces, so each
-sample stands for at most ``res_m`` metres of the path. Line of sight comes from one viewshed per target,
-computed by a polar warp: the undilated buildings around the target are warped to (angle, radius), a ray is visible up to its first
-building (the first wall along each ray), and the result is warped back. Range is tested exactly on the
+sample stands for at most ``res_m`` metres of the path. Line of sight comes from one viewshed per target, computed
+by a polar warp: the undilated buildings around the target are warped to (angle, radius), a ray is visible up to its
+first building (the first wall along each ray), and the result is warped back. Range is tested exactly on the
 sample's distance.
 """
 from __future__ import annotations

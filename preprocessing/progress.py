@@ -1,8 +1,8 @@
-"""A dependency-free progress line: count, share, rate, ETA, printed to stderr at most every ``every_s``."""
+"""Progress of long work on stderr, through tqdm: count, share, rate, ETA; silent for work shorter than
+``delay`` seconds."""
 from __future__ import annotations
 
 import sys
-import time
 
 
 def format_seconds(s: float) -> str:
@@ -11,29 +11,32 @@ def format_seconds(s: float) -> str:
 
 
 class Progress:
-    """Example:
+    """A progress bar of ``total`` items of ``unit``; ``stream=None`` prints nothing.
+
+    Example:
         >>> bar = Progress(1000, "prep s1", unit="scen", stream=None)
         >>> bar.update(10)
+        >>> bar.close()
     """
 
-    def __init__(self, total: int, label: str, unit: str = "it", every_s: float = 1.0, stream=sys.stderr):
-        self.total, self.label, self.unit, self.every_s, self.stream = total, label, unit, every_s, stream
-        self.done = 0
-        self.start = self._last = time.perf_counter()
+    def __init__(self, total: int, label: str, unit: str = "it", every_s: float = 1.0, stream=sys.stderr,
+                 delay: float = 0.0):
+        from tqdm import tqdm
+
+        self.done, self.total = 0, total
+        self.bar = None if stream is None else tqdm(total=total, desc=label, unit=unit, mininterval=every_s,
+                                                    delay=delay, file=stream, dynamic_ncols=False, ncols=100)
 
     def update(self, n: int = 1, extra: str = "") -> None:
         self.done += n
-        now = time.perf_counter()
-        if self.stream is not None and (now - self._last >= self.every_s or self.done >= self.total):
-            self._last = now
-            self.stream.write(self.line(extra) + ("\n" if self.done >= self.total else "\r"))
-            self.stream.flush()
+        if self.bar is not None:
+            if extra:
+                self.bar.set_postfix_str(extra, refresh=False)
+            self.bar.update(n)
+            if self.done >= self.total:
+                self.close()
 
-    def line(self, extra: str = "") -> str:
-        elapsed = time.perf_counter() - self.start
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        share = 100.0 * self.done / max(self.total, 1)
-        eta_s = format_seconds(eta) if eta == eta else "?"
-        return (f"{self.label}: {self.done}/{self.total} {share:5.1f}%  {rate:8.2f} {self.unit}/s  "
-                f"elapsed {format_seconds(elapsed)}  ETA {eta_s}{('  ' + extra) if extra else ''}")
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None

@@ -20,6 +20,8 @@ import multiprocessing as mp
 import os
 import sys
 import time
+import zipfile
+import zlib
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -134,7 +136,7 @@ def load_map(path: str | None, params: Mapping[str, Any], raster_res: float | No
             try:
                 with np.load(cache_file) as z:
                     graph = _graph_from_edges(raster, z["nodes"], z["edges"])
-            except (OSError, ValueError, KeyError):
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
                 graph = None  # a damaged cache is rebuilt
     if graph is None:
         graph = build_graph(raster)

@@ -64,6 +64,30 @@ def test_assign_writes_every_output_and_plan_json_agrees_with_eval(assigned, cap
         assert g["effective_firepower"] >= g["Zs"] * (1 - 1e-6)
 
 
+def test_auto_is_the_proven_optimum_up_to_twelve_units(assigned, tmp_path, capsys):
+    """auto plans every force of up to 12 units with the exact solver and says the plan is optimal (proven)."""
+    rec = json.loads((assigned / "plan.json").read_text())
+    assert rec["optimality"] == "optimal (proven)"
+    assert "**Optimal (proven).**" in (assigned / "plan.md").read_text()
+    doc = _example(EXAMPLE_M)
+    extra = [{**u, "id": f"{u['id']}-b"} for u in doc["units"][2:7]]  # 7 + 5 = 12 units
+    doc["units"] = doc["units"] + extra
+    forces = tmp_path / "twelve.json"
+    forces.write_text(json.dumps(doc))
+    out = tmp_path / "plan12"
+    capsys.readouterr()
+    assert wta_main(["assign", "--forces", str(forces), "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip().endswith("plan: optimal (proven)")
+    rec = json.loads((out / "plan.json").read_text())
+    assert rec["method"] == "exact" and len(rec["units"]) == 12
+    assert wta_main(["solve", "--set", str(out / "scenario.npz"), "--method", "exact",
+                     "--out", str(tmp_path / "exact.json")]) == 0
+    capsys.readouterr()
+    assert wta_main(["eval", "--set", str(out / "scenario.npz"), "--plans", str(tmp_path / "exact.json"),
+                     "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["scenarios"][0]["J"] == pytest.approx(rec["figures"]["J"], rel=1e-6)
+
+
 def test_plan_md_names_every_unit_exactly_once(assigned):
     text = (assigned / "plan.md").read_text()
     for u in _example()["units"]:
@@ -180,7 +204,8 @@ def test_wta_help_lists_every_command(capsys):
         wta_main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    assert all(f"    {name} " in out for name in COMMANDS), out
+    listed = {line.split()[0] for line in out.splitlines() if line.startswith("    ") and line.split()}
+    assert set(COMMANDS) <= listed, out
 
 
 def test_export_of_a_plan_file_matches_assign(assigned, tmp_path):

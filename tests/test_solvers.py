@@ -228,6 +228,18 @@ def test_heuristics_run_at_least_one_round_and_more_only_while_time_is_left(zug_
     assert np.all(np.asarray(j2) <= np.asarray(j1) + 1e-6)  # the second round starts from the first's plans
 
 
+def test_a_wall_clock_limit_shorter_than_the_search_keeps_the_greedy_start(zug_env):
+    """wall_clock=True: the time limit counts the greedy start and compilation, and a round of the search starts
+    only where it is expected to end in time, so a limit far below one round gives the greedy start plan."""
+    p, env_data = zug_env
+    start = solve("greedy", p, env_data)
+    for method in ("local", "ils", "ga"):
+        res = solve(method, p, env_data, time_limit=1e-6, wall_clock=True, chains=4, steps=40, population=8,
+                    generations=4, kicks=2)
+        np.testing.assert_array_equal(res.target, start.target)
+        np.testing.assert_array_equal(res.path, start.path)
+
+
 def test_random_solver_obeys_masks(zug_env):
     p, env_data = zug_env
     res = solve("random", p, env_data, samples=4)

@@ -414,7 +414,11 @@ def test_plan_cli_with_the_shipped_policy_and_temperature(zug_set, tmp_path, cap
     from wta_jax.cli.plan import Config as PlanConfig
     from wta_jax.plan import SAMPLE_TEMPERATURE
 
-    assert PlanConfig().temperature == SAMPLE_TEMPERATURE  # the command line's default is the library's
+    # The command line's default is the policy's own calibrated temperature, else the library's.
+    assert PlanConfig().temperature is None
+    assert wta_main(["plan", "--set", str(set_path), "--samples", "2", "--out", str(out)]) == 0
+    own = load_policy().temperature or SAMPLE_TEMPERATURE
+    assert f"best of 2 samples at T = {own:g}" in capsys.readouterr().out
     import dataclasses
 
     choices = {f.name: f.metadata["choices"] for f in dataclasses.fields(PlanConfig)}["sampling"]

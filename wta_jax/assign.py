@@ -5,8 +5,10 @@
          the time left), or local search
       -> plan.json (the plan, every figure of docs/model.md section 4, the groups), plan.geojson, plan.png, plan.md
 
-``auto`` takes the exact solver where it is affordable (at most :data:`AUTO_EXACT_UNITS` units, a fraction of a
-second) and the policy elsewhere. Every output is written into a staging folder first and moved into
+``auto`` takes the exact solver wherever it is affordable (every force of up to :data:`AUTO_EXACT_UNITS` units,
+a few seconds at most), so its plan is the proven optimum there; above that, the policy, polished by iterated
+descent until :data:`AUTO_SECONDS` (or ``--time-limit``). ``plan.md`` and the last line say which:
+"optimal (proven)" or "best found in S s". Every output is written into a staging folder first and moved into
 the output folder only once all of them exist, so an error leaves nothing behind, and a finished run replaces
 each file atomically.
 
@@ -30,7 +32,8 @@ import numpy as np
 from wta_jax.config import _f
 
 METHODS = ("auto", "exact", "policy", "local")
-AUTO_EXACT_UNITS = 10
+AUTO_EXACT_UNITS = 12  # the exact solver's own limit (wta_jax.solvers.exact.MAX_UNITS)
+AUTO_SECONDS = 5.0  # auto's default search time above it
 OUTPUTS = ("plan.json", "plan.geojson", "plan.png", "plan.md", "scenario.npz")
 
 
@@ -39,14 +42,15 @@ class AssignConfig:
     forces: str = _f("FORCES.json", "the forces: units and targets with positions (docs/assign.md; examples/)")
     map: str | None = _f(None, "map: .shp, .geojson or a raster image; default the bundled Helsinki map")
     out: str = _f("plan", "output folder (made if missing; its plan files are replaced)")
-    method: str = _f("auto", "auto: exact up to 10 units, else the policy", list(METHODS))
+    method: str = _f("auto", "auto: the exact solver up to 12 units (the proven optimum), else the policy, "
+                             "polished until --time-limit (default 5 s)", list(METHODS))
     time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
-                                        "time after its own plans goes to iterated descent from its best plan")
+                                        "time after its own plans goes to iterated descent from its best plan", above=0)
     policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
     starts: int = _f(1, "policy: best of greedy plans in this many unit orders (multi-start; the first is the "
-                        "file's order, guarded)")
+                        "file's order, guarded)", low=1)
     samples: int = _f(63, "policy: also this many sampled rollouts (each in a random unit order with --starts > 1); "
-                          "sampling beat as many unit orders on held-out sets (docs/measurements.md)")
+                          "sampling beat as many unit orders on held-out sets (docs/measurements.md)", low=0)
     seed: int = _f(0, "random seed (sampling, local search)")
     candidates: bool = _f(False, "also write plan_candidates.geojson: every candidate path with its metrics")
 
@@ -78,9 +82,13 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
 
     from wta_jax.solvers import solve
 
-    method = cfg.method
+    method, time_limit = cfg.method, cfg.time_limit
     if method == "auto":
         method = "exact" if n_units <= AUTO_EXACT_UNITS else "policy"
+        if method == "policy" and time_limit is None:
+            time_limit = AUTO_SECONDS
+    budget = "" if method == "exact" or time_limit is None else f" for up to {time_limit:g} s"
+    _say(f"solving with {method}{budget} ({n_units} units)")
     if method == "exact":
         if cfg.time_limit is not None:
             _say("note: --time-limit does not bound the exact solver (it always runs to the optimum)")
@@ -92,31 +100,56 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
         return res.target, res.path, "local", "no feasible plan exists (exact); local search's least J"
     if method == "local":
-        res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
-        budget = "" if cfg.time_limit is None else f" within {cfg.time_limit:g} s"
+        res = solve("local", params, env_data, seed=cfg.seed, time_limit=time_limit, wall_clock=True)
+        budget = "" if time_limit is None else f" within {time_limit:g} s"
         return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s"
-    # The policy: greedy, sampled rollouts (and other unit orders), then local search from its best plan in the
-    # time left.
+    # The policy: its guarded greedy plan (the floor: a plan exists however short the time), then sampled
+    # rollouts (and other unit orders), then iterated descent from the best plan, each only where it is expected
+    # to end within the time limit (wall clock, compilation included).
     import jax.numpy as jnp
 
     from wta_jax.policy import load_policy
-    from wta_jax.plan import plan_set, polish
+    from wta_jax.compile_cache import note_compiled
+    from wta_jax.plan import SAMPLE_TEMPERATURE, plan_set, polish, program_key
+    from wta_jax.rounds import first_round_cost
 
+    t0 = time.perf_counter()
+    deadline = None if time_limit is None else t0 + time_limit
     policy = load_policy(cfg.policy)
     samples, starts = cfg.samples, cfg.starts
     if samples and not policy.config.stochastic:  # a Q-network (Rainbow) has no policy to sample from
         _say(f"note: a {policy.config.algo} policy cannot be sampled; its {samples} samples become {samples} more "
              f"unit orders")
         samples, starts = 0, starts + samples
-    t0 = time.perf_counter()
-    target, path = plan_set(policy, params, env_data, samples, jax.random.PRNGKey(cfg.seed), starts=starts)
-    detail = ("best of the guarded greedy plan" + (f", {starts - 1} more unit orders" if starts > 1 else "")
-              + (f" and {samples} samples" if samples else "") + f", {time.perf_counter() - t0:.2f} s")
-    if cfg.time_limit is not None:  # rounds of iterated descent (32 chains x 16 kicks) while time is left
+    key = jax.random.PRNGKey(cfg.seed)
+    target, path = plan_set(policy, params, env_data, 0, key)
+    g = time.perf_counter() - t0  # the guarded greedy plan, loading and compiling included
+    parts = ["the guarded greedy plan"]
+    start_key = program_key("greedy", policy, env_data, 1, True)
+    draw_key = program_key("draw", policy, env_data, 1, samples, starts, "target", "any")
+    polish_key = program_key("polish", None, env_data, 1, 16, 32)
+    if samples or starts > 1:
+        if deadline is None or deadline - time.perf_counter() > first_round_cost(g, start_key, draw_key):
+            target, path = plan_set(policy, params, env_data, samples, key, starts=starts,
+                                    temperature=policy.temperature or SAMPLE_TEMPERATURE)
+            note_compiled(draw_key)
+            parts[0] = "best of the guarded greedy plan" + (f", {starts - 1} more unit orders" if starts > 1 else "") \
+                + (f" and {samples} samples" if samples else "")
+        else:
+            parts.append(f"no time left for the {samples} samples")
+    detail = f"{', '.join(parts)}, {time.perf_counter() - t0:.2f} s"
+    if deadline is not None:  # rounds of iterated descent (32 chains x 16 kicks) while one fits
         target, path, rounds = polish(params, env_data, jnp.arange(1), target, path, jax.random.PRNGKey(cfg.seed + 1),
-                                      kicks=16, chains=32, seconds=cfg.time_limit - (time.perf_counter() - t0),
-                                      min_rounds=0)
-        detail += f"; then {rounds} round(s) of iterated descent from its best plan within {cfg.time_limit:g} s"
+                                      kicks=16, chains=32, min_rounds=0, deadline=deadline,
+                                      first_cost=first_round_cost(g, start_key, polish_key))
+        if rounds:
+            note_compiled(polish_key)
+        detail += f"; then {rounds} round(s) of iterated descent from its best plan within {time_limit:g} s"
+    note_compiled(start_key)
+    if deadline is not None and time.perf_counter() > deadline + 0.1 * time_limit:
+        _say(f"note: planning took {time.perf_counter() - t0:.1f} s against --time-limit {time_limit:g}: the "
+             f"guarded greedy plan alone took {g:.1f} s (compiling; compiled programs are cached, so later runs "
+             f"of these sizes are faster)")
     return np.asarray(target), np.asarray(path), "policy", detail
 
 
@@ -155,6 +188,9 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
         raise ValueError(f"cannot write into {cfg.out}: it is a file, not a folder")
     doc = load_forces(cfg.forces, Params().to_dict())
     n_units = len(doc["unit_ids"])
+    if cfg.method == "exact" and n_units > AUTO_EXACT_UNITS:  # before the map is loaded
+        raise ValueError(f"--method exact handles at most {AUTO_EXACT_UNITS} units; {cfg.forces} has {n_units}. "
+                         f"Use --method auto, policy or local")
     if cfg.method == "policy" or (cfg.method == "auto" and n_units > AUTO_EXACT_UNITS):
         from wta_jax.policy import DEFAULT_POLICY
 
@@ -192,6 +228,7 @@ def assign(cfg: AssignConfig, cli_params: list[str] | None = None) -> dict[str, 
     print(f"{record['method']} ({record['method_detail']}): J {f['J']:.4f}, "
           f"{'feasible' if f['feasible'] else 'INFEASIBLE'}; {len(record['reserve'])} of {n} units in reserve; "
           f"wrote {cfg.out}/: {', '.join(names)}")
+    print(f"plan: {record['optimality']}")
     return record
 
 
@@ -212,8 +249,14 @@ def _plan_into(cfg: AssignConfig, folder: str, set_path: str, n_units: int, prep
     t0 = time.perf_counter()
     target, path, method, detail = _solve(cfg, p, env_data, n_units)
     solve_s = time.perf_counter() - t0
+    if method == "exact":
+        optimality = "optimal (proven)"
+    elif detail.startswith("no feasible plan exists"):
+        optimality = "no feasible plan exists (proven); the least-cost plan found"
+    else:
+        optimality = f"best found in {solve_s:.1f} s (not proven optimal)"
     record = plan_record(data, 0, target[0], path[0], extra={
-        "method": method, "method_requested": cfg.method, "method_detail": detail,
+        "method": method, "method_requested": cfg.method, "method_detail": detail, "optimality": optimality,
         "seconds": {"preprocessing": prep_s, "solve": solve_s}, "forces": os.path.abspath(cfg.forces),
         "map": str(np.asarray(data["map_source"])), "scenario": "scenario.npz"})
     atomic_write_text(os.path.join(folder, "plan.json"), json.dumps(record, indent=1) + "\n")

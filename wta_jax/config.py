@@ -24,9 +24,30 @@ from typing import Any, Sequence
 from wta_jax.params import Params
 
 
-def _f(default, help: str = "", choices=None):
-    """A config field with its ``--help`` text (and choices), read by :func:`add_config_args`."""
-    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+def _f(default, help: str = "", choices=None, low: float | None = None, above: float | None = None,
+       high: float | None = None, aliases: tuple[str, ...] = ()):
+    """A config field with its ``--help`` text (and choices), read by :func:`add_config_args`; ``low`` (at
+    least), ``above`` (more than) and ``high`` (at most) bound a number, checked by :func:`check_bounds`
+    before any work; ``aliases``: other spellings of the option (earlier names that keep working)."""
+    return dataclasses.field(default=default, metadata={"help": help, "choices": choices, "low": low,
+                                                        "above": above, "high": high, "aliases": aliases})
+
+
+def check_bounds(cfg: Any) -> None:
+    """Every bounded field of a config dataclass in its range (``None``, "not given", passes): a ``ValueError``
+    naming the option otherwise. NaN is out of every range."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        low, above, high = f.metadata.get("low"), f.metadata.get("above"), f.metadata.get("high")
+        if value is None or isinstance(value, (bool, str, tuple)) or (low, above, high) == (None, None, None):
+            continue
+        option = "--" + f.name.replace("_", "-")
+        if low is not None and not value >= low:
+            raise ValueError(f"{option} must be at least {low:g}, got {value}")
+        if above is not None and not value > above:
+            raise ValueError(f"{option} must be {'positive' if above == 0 else f'more than {above:g}'}, got {value}")
+        if high is not None and not value <= high:
+            raise ValueError(f"{option} must be at most {high:g}, got {value}")
 
 
 def _base_type(tp: Any) -> tuple[Any, bool]:
@@ -51,18 +72,18 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[s
     for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
-        opt = "--" + f.name.replace("_", "-")
+        opt = ["--" + f.name.replace("_", "-"), *f.metadata.get("aliases", ())]
         tp, optional = _base_type(hints[f.name])
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore
         helptext = with_default(f.metadata.get("help", ""), default)
         if tp is bool:
-            parser.add_argument(opt, dest=f.name, action=argparse.BooleanOptionalAction, default=default,
+            parser.add_argument(*opt, dest=f.name, action=argparse.BooleanOptionalAction, default=default,
                                 help=helptext)
         elif typing.get_origin(tp) is tuple:
             inner = typing.get_args(tp)[0]
-            parser.add_argument(opt, dest=f.name, type=inner, nargs="+", default=default, help=helptext)
+            parser.add_argument(*opt, dest=f.name, type=inner, nargs="+", default=default, help=helptext)
         else:
-            parser.add_argument(opt, dest=f.name, type=tp, default=default, help=helptext,
+            parser.add_argument(*opt, dest=f.name, type=tp, default=default, help=helptext,
                                 choices=f.metadata.get("choices"))
 
 
@@ -104,7 +125,9 @@ def config_from_args(cls: type, args: argparse.Namespace, **override: Any) -> An
         if isinstance(v, list):
             kwargs[k] = tuple(v)
     kwargs.update(override)
-    return cls(**kwargs)
+    cfg = cls(**kwargs)
+    check_bounds(cfg)
+    return cfg
 
 
 def add_param_args(parser: argparse.ArgumentParser) -> None:

@@ -138,6 +138,8 @@ def plan_markdown(rec: Mapping[str, Any], title: str = "Plan") -> str:
     if "method" in rec:
         lines += [f"Made by **{rec['method']}**" + (f" ({rec['method_detail']})" if rec.get("method_detail") else "")
                   + ".", ""]
+    if "optimality" in rec:
+        lines += [f"**{rec['optimality'][0].upper() + rec['optimality'][1:]}.**", ""]
     verdict = ("**Feasible**: every target is covered (`V = 0`)." if f["feasible"] else
                f"**Infeasible** (`V = {f['V']:.4f}`): not every target is covered within `[z_min Zs, z_max Zs]`; "
                f"short: {', '.join(g['target_id'] for g in rec['groups'] if not g['covered']) or '-'}.")

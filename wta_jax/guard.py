@@ -197,9 +197,9 @@ def fewest_helpers(p: Params, need: chex.Array, join: chex.Array, unit_type: che
     ``[O, K]`` (``need [O, K]``, ``join [O, N, K]``, ``unit_type [N]``); ``N + 1`` where all of them fall short.
 
     The same as ``1 + #{m : the m largest fall short}`` over the units sorted by firepower, but a unit's ``Z`` is
-    its type's ``atk`` (docs/model.md section 1), so it counts by type, largest first: a sort and a cumulative
-    sum over the units (on XLA's CPU a sort network and an ``N^2`` window sum) were most of the guard's time on s5. Where
-    a count is an integer only within float rounding it takes the smaller (the count condition stays sound).
+    its type's ``atk`` (docs/model.md section 1), so it counts by type, largest first: a sort and a cumulative sum
+    over the units (on XLA's CPU a sort network and an ``N^2`` window sum) were most of the guard's time on s5.
+    Where a count is an integer only within float rounding it takes the smaller (the count condition stays sound).
     """
     n = join.shape[1]
     types = len(p.atk)

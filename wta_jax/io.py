@@ -43,20 +43,98 @@ def atomic_write_text(path: str, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+# Keys a set may hold beside SET_KEYS: provenance (preprocessing.scenarios.provenance), the staging disc of the
+# drawn families, the entities' names of a forces file, and the padding masks of sets padded together.
+EXTRA_KEYS = {"map_name": "U", "map_source": "U", "map_image": "u", "map_origin": "f", "map_res": "f",
+              "meta_json": "U", "staging_center": "f", "unit_ids": "U", "target_ids": "U", "unit_mask": "b",
+              "target_mask": "b"}
+# The kind of each key's dtype: f float, i integer, b bool, U text (numpy's dtype.kind; "f" admits integers too).
+KEY_KINDS = {"unit_type": "i", "unit_pos": "f", "target_pos": "f", "target_fp": "f", "day": "i", "path_valid": "b",
+             "dis": "f", "cong": "f", "exposed": "f", "danger": "f", "path_xy": "f", "params_json": "U"}
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def check_output(path: str, what: str = "output") -> None:
+    """That ``path`` can be written (its folder exists, it is not a folder), checked before any work."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise WtaFileError(f"cannot write the {what} {path}: folder {folder} does not exist")
+    if os.path.isdir(path):
+        raise WtaFileError(f"cannot write the {what} {path}: it is a folder")
+
+
 def load_set(path: str) -> dict[str, np.ndarray]:
-    """Load and check a scenario set: every key of section 7, consistent shapes ``S, N, K, L``."""
+    """Load a scenario set and check it whole (:func:`check_set`): a file that is not a ``.npz`` archive, a
+    truncated or damaged member, a missing or unknown key, a wrong shape or dtype, a non-finite or negative
+    value, a valid path without geometry, unreadable constants: each a :class:`WtaFileError` naming the file
+    and the problem. Never unpickles."""
+    import zipfile
+    import zlib
+
     if not os.path.exists(path):
         raise WtaFileError(f"scenario set {path} does not exist")
+    if os.path.isdir(path):
+        raise WtaFileError(f"scenario set {path} is a folder, not a .npz file")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if head != ZIP_MAGIC:
+        raise WtaFileError(f"{path}: not a scenario set (a .npz archive, as wta prep writes); its first bytes are "
+                           f"{head!r}")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise WtaFileError(f"cannot read scenario set {path}: {exc}") from exc
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        reason = str(exc)
+        if "allow_pickle" in reason or "pickled" in reason:
+            reason = "a member holds Python objects (pickled data), which a scenario set never does"
+        raise WtaFileError(f"{path}: damaged or truncated scenario set ({type(exc).__name__}: {reason})") from exc
+    check_set(data, path)
+    return data
+
+
+def check_set(data: Mapping[str, np.ndarray], where: str = "scenario set") -> None:
+    """Every key of docs/model.md section 7 and no unknown one, each of its dtype kind and shape, every value
+    finite and in range, every valid path with a geometry, the constants readable. Raises
+    :class:`WtaFileError` naming ``where`` and the first problem."""
     missing = [k for k in SET_KEYS if k not in data]
     if missing:
-        raise WtaFileError(f"scenario set {path} lacks the keys {missing}")
-    check_set_shapes(data, path)
-    return data
+        raise WtaFileError(f"{where}: lacks the keys {missing}")
+    unknown = sorted(set(data) - set(SET_KEYS) - set(EXTRA_KEYS))
+    if unknown:
+        raise WtaFileError(f"{where}: unknown keys {unknown} (a scenario set holds {', '.join(SET_KEYS)} and "
+                           f"optionally {', '.join(EXTRA_KEYS)})")
+    for key, kind in {**KEY_KINDS, **{k: v for k, v in EXTRA_KEYS.items() if k in data}}.items():
+        got = np.asarray(data[key]).dtype.kind
+        ok = got == kind or (kind == "f" and got in "iu") or (kind == "i" and got == "u") or (kind == "u" and got in "iu")
+        if not ok:
+            raise WtaFileError(f"{where}: {key} has dtype {np.asarray(data[key]).dtype}, expected "
+                               f"{ {'f': 'float', 'i': 'integer', 'u': 'integer', 'b': 'bool', 'U': 'text'}[kind]}")
+    check_set_shapes(data, where)
+    for key in ("unit_pos", "target_pos", "target_fp", *METRIC_KEYS):
+        values = np.asarray(data[key], float)
+        if not np.isfinite(values).all():
+            idx = tuple(int(i) for i in np.argwhere(~np.isfinite(values))[0])
+            raise WtaFileError(f"{where}: {key} holds a non-finite value ({values[idx]}) at index {list(idx)}")
+        if key in METRIC_KEYS and (values < 0).any():
+            idx = tuple(int(i) for i in np.argwhere(values < 0)[0])
+            raise WtaFileError(f"{where}: {key} must not be negative; {values[idx]} at index {list(idx)}")
+    day = np.asarray(data["day"])
+    if day.size and not np.isin(day, (0, 1)).all():
+        raise WtaFileError(f"{where}: day must be 0 (night) or 1 (day), got {sorted(set(day.ravel().tolist()))[:5]}")
+    valid = np.asarray(data["path_valid"], bool)
+    xy = np.asarray(data["path_xy"], float)
+    drawn = np.isfinite(xy[..., :2, :]).all(axis=(-1, -2)) if xy.shape[4] >= 2 else np.zeros(valid.shape, bool)
+    if (valid & ~drawn).any():
+        s, i, j, l = (int(x) for x in np.argwhere(valid & ~drawn)[0])
+        raise WtaFileError(f"{where}: scenario {s}, unit {i}, target {j}: path {l} is marked valid but has no "
+                           f"geometry in path_xy (fewer than two finite points)")
+    if (valid & (np.asarray(data["dis"]) <= 0)).any():
+        s, i, j, l = (int(x) for x in np.argwhere(valid & (np.asarray(data["dis"]) <= 0))[0])
+        raise WtaFileError(f"{where}: scenario {s}, unit {i}, target {j}: valid path {l} has length dis <= 0")
+    try:
+        set_params(data)
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise WtaFileError(f"{where}: params_json (the model constants) is unreadable: {exc}") from exc
 
 
 def set_sizes(data: Mapping[str, np.ndarray]) -> tuple[int, int, int, int]:
@@ -69,12 +147,20 @@ def check_set_shapes(data: Mapping[str, np.ndarray], where: str = "scenario set"
     if pv.ndim != 4:
         raise WtaFileError(f"{where}: path_valid must be [S, N, K, L], got shape {pv.shape}")
     s, n, k, l = pv.shape
+    if min(s, n, k, l) < 1:
+        raise WtaFileError(f"{where}: empty set (S={s}, N={n}, K={k}, L={l}; every size must be at least 1)")
     expect = {"unit_type": (s, n), "unit_pos": (s, n, 2), "target_pos": (s, k, 2), "target_fp": (s, k),
               "day": (s,), **{m: (s, n, k, l) for m in METRIC_KEYS}}
-    for key, shape in expect.items():
+    for key, shape in {**expect, "unit_mask": (s, n), "target_mask": (s, k), "unit_ids": (s, n),
+                       "target_ids": (s, k), "staging_center": (s, 2)}.items():
+        if key not in data:
+            continue
         got = np.asarray(data[key]).shape
         if got != shape:
             raise WtaFileError(f"{where}: {key} has shape {got}, expected {shape} (S={s}, N={n}, K={k}, L={l})")
+    for key in ("params_json", "meta_json", "map_name", "map_source", "map_res"):
+        if key in data and np.asarray(data[key]).shape != ():
+            raise WtaFileError(f"{where}: {key} must be a single value, got shape {np.asarray(data[key]).shape}")
     xy = np.asarray(data["path_xy"])
     if xy.ndim != 6 or xy.shape[:4] != (s, n, k, l) or xy.shape[5] != 2:
         raise WtaFileError(f"{where}: path_xy has shape {xy.shape}, expected [{s}, {n}, {k}, {l}, P, 2]")
@@ -86,6 +172,7 @@ def check_set_shapes(data: Mapping[str, np.ndarray], where: str = "scenario set"
 
 
 def set_params(data: Mapping[str, np.ndarray]) -> Params:
+    """The model constants a set was made with (its ``params_json``)."""
     return Params.from_json(str(np.asarray(data["params_json"])))
 
 
@@ -121,12 +208,15 @@ def plans_to_arrays(plans: Sequence[Mapping[str, Sequence[int]]], data: Mapping[
     path = np.zeros((s, n), np.int32)
     valid = np.asarray(data["path_valid"])
     for si, p in enumerate(plans):
+        if not isinstance(p.get("target"), list) or not isinstance(p.get("path"), list):
+            raise WtaFileError(f"scenario {si}: the plan's 'target' and 'path' must be lists of integers")
         t, q = list(p["target"]), list(p["path"])
         if len(t) != n or len(q) != n:
             raise WtaFileError(f"scenario {si}: plan has {len(t)} targets and {len(q)} paths for {n} units")
         for i in range(n):
             ti, qi = t[i], q[i]
-            if not isinstance(ti, (int, np.integer)) or not isinstance(qi, (int, np.integer)):
+            if isinstance(ti, bool) or isinstance(qi, bool) or not isinstance(ti, (int, np.integer)) \
+                    or not isinstance(qi, (int, np.integer)):
                 raise WtaFileError(f"scenario {si}, unit {i}: target and path must be integers")
             if ti == -1:
                 continue

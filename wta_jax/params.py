@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from typing import Any, Mapping
 
 # Unit types, in the order docs/model.md section 1 indexes every per-type constant.
@@ -65,6 +66,11 @@ class Params:
         if len(beta) != 4:
             raise ValueError(f"Params.beta needs 4 weights, got {len(beta)}")
         object.__setattr__(self, "beta", beta)
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+                raise ValueError(f"Params.{f.name} must be a finite number (or 4 of them), got {value!r}")
         if min(self.speed) <= 0 or min(self.dfn) <= 0:
             raise ValueError("Params.speed and Params.dfn must be positive")
         if self.res_m <= 0:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import os
+import time
 from typing import Any
 
 import chex
@@ -23,7 +23,8 @@ from wta_jax.guard import has_open_steps, step_segments
 from wta_jax.model import score_plans
 from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
-from wta_jax.rounds import while_time_left
+from wta_jax.compile_cache import note_compiled
+from wta_jax.rounds import first_round_cost, while_time_left
 from wta_jax.policy import Policy
 
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
@@ -279,7 +280,8 @@ POLISH_CHAINS, POLISH_KICKS, POLISH_KICK = 8, 8, 4
 
 def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path: chex.Array, key: chex.PRNGKey,
            kicks: int = POLISH_KICKS, chains: int = POLISH_CHAINS, seconds: float | None = None,
-           kick: int = POLISH_KICK, min_rounds: int = 1) -> tuple[np.ndarray, np.ndarray, int]:
+           kick: int = POLISH_KICK, min_rounds: int = 1, deadline: float | None = None,
+           first_cost: float = 0.0) -> tuple[np.ndarray, np.ndarray, int]:
     """Local search from the plans ``target, path [B, N]`` of scenarios ``index [B]``, batched: iterated descent
     (:func:`wta_jax.solvers.search.iterated_set`: ``chains`` chains of ``kicks`` kicks of ``kick`` units,
     each followed by single-move descent).
@@ -287,7 +289,8 @@ def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path
     One round with ``seconds=None``; else rounds from the best plan so far while the time left of ``seconds``
     (for the whole batch) exceeds the last round's (the first ``min_rounds`` always run). A round never returns a
     plan worse than its start: it keeps the start unless it found a better one (feasible first, then lower
-    ``J``). Returns ``(target, path, rounds)``.
+    ``J``). Returns ``(target, path, rounds)``. ``deadline`` and ``first_cost``: a wall-clock promise instead
+    (:func:`wta_jax.rounds.while_time_left`).
     """
     from wta_jax.solvers.search import iterated_set
 
@@ -296,7 +299,8 @@ def polish(p: Params, data: EnvData, index: chex.Array, target: chex.Array, path
         key, k = jax.random.split(key)
         return (*iterated_set(p, data, index, jnp.asarray(t), jnp.asarray(q), k, chains, kicks, kick), key)
 
-    (target, path, _), rounds = while_time_left(step, (target, path, key), seconds, min_rounds)
+    (target, path, _), rounds = while_time_left(step, (target, path, key), seconds, min_rounds, deadline,
+                                                first_cost)
     return np.asarray(target), np.asarray(path), rounds
 
 
@@ -305,11 +309,19 @@ def _per_batch(seconds: float | None, index: chex.Array) -> float | None:
     return None if seconds is None else seconds * int(index.shape[0])
 
 
+def program_key(kind: str, policy: Policy | None, data: EnvData, count: int, *static) -> str:
+    """A name for one compiled planning program: its kind, the policy's network, the set's sizes, the batch
+    and the static settings (for :func:`wta_jax.compile_cache.compiled_before`)."""
+    net = "" if policy is None else f"{policy.config.algo}-{policy.config.hidden}"
+    return ":".join(map(str, (kind, net, tuple(data.scen.path_valid.shape[1:]), count, *static)))
+
+
 def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: chex.PRNGKey | None = None,
              batch: int = PLAN_BATCH, repair: bool = False, temperature: float = SAMPLE_TEMPERATURE,
              sampling: str = "target", guard: bool = True, starts: int = 1, orders: str = "any",
              polish_kicks: int = 0, polish_seconds: float | None = None, polish_chains: int = POLISH_CHAINS,
-             sample_seconds: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+             sample_seconds: float | None = None, progress: str | None = None,
+             wall_clock: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Plans for every scenario: greedy (``samples = 0``) or the best (feasible first, then lowest ``J``) of
     the greedy plan and ``samples`` rollouts drawn by :func:`sample_action` (``sampling``, ``temperature``).
 
@@ -328,8 +340,15 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     stages (``starts - 1`` new unit orders, then ``samples`` new rollouts) while the time is left, at least one
     (:func:`while_time_left`); without it, one round.
 
-    ``batch`` rollouts go through one compiled call (greedy planning of 4,096 s1 scenarios on this 2-core CPU:
-    8.9 k scenarios/s with batches of 4,096, 11-13 k with 512, which fit the caches).
+    ``batch`` rollouts go through one compiled call (the default fits a CPU's caches; docs/measurements.md).
+    ``wall_clock=True`` makes ``sample_seconds`` and ``polish_seconds`` promises on the wall time of their
+    stages, compilation included: each batch's rounds start only where they are expected to end within the
+    batch's budget (:func:`wta_jax.rounds.while_time_left`'s ``deadline``; the first round of a stage, which
+    compiles, is expected to cost :func:`wta_jax.rounds.first_round_cost` of the first greedy batch), so a
+    budget shorter than a round keeps the plans of the stage before. The command line runs so.
+
+    ``progress``: a label for a progress bar on stderr (scenarios through each stage, rate, ETA), shown once
+    the planning has run for a few seconds; ``None``: silent.
 
     ``repair=True`` then passes every infeasible plan through single-move repair (violation first, stops as
     soon as the plan is feasible; feasible plans are untouched) -- the policy's plan, made feasible where a few
@@ -360,13 +379,30 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     # guard costs a fraction of an episode, less time than re-running the quarter to half of them a trained
     # policy ends infeasible. Else one guarded re-run of those (in batches of their own).
     everywhere = guard and not has_open_steps(data.scen.unit_type.shape[1], data.scen.target_fp.shape[1])
-    greedy = [greedy_batch(policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)),
-                           everywhere) for start in range(0, s, batch)]
+    drawing, polishing = bool(starts > 1 or samples), bool(polish_kicks or polish_seconds or repair)
+    bar = None
+    if progress:
+        from wta_jax.preprocessing.progress import Progress
+
+        stages = "greedy" + (", draws" if drawing else "") + (", polish" if polishing else "")
+        bar = Progress(s * (1 + drawing + polishing), f"{progress} ({stages})", unit="scen", delay=3.0)
+    greedy = []
+    g0 = time.perf_counter()
+    for start in range(0, s, batch):
+        greedy.append(greedy_batch(policy.config, p, policy.params, data, jnp.arange(start, min(start + batch, s)),
+                                   everywhere))
+        jax.block_until_ready(greedy[-1][0])
+        if start == 0:
+            g_first = time.perf_counter() - g0  # the first greedy batch, compile included
+            start_key = program_key("greedy", policy, data, min(batch, s), guard)
+        if bar is not None:
+            bar.update(int(greedy[-1][0].shape[0]))
     target, path, ok = (np.concatenate([np.asarray(part) for part in parts]) for parts in zip(*greedy))
     if guard and not everywhere:
         _guarded_greedy(policy, p, data, np.arange(s), target, path, ok, batch)
     batch = max(1, batch // max(samples + starts - 1, 1))
     ts, qs = [], []
+    drawn = polished = False  # whether a stage's round has run (compiled) in this call
     for start in range(0, s, batch):
         idx = jnp.arange(start, min(start + batch, s))
         key, k = jax.random.split(key)
@@ -387,8 +423,19 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
                                         sampling, orders if starts > 1 else None)
             return t, q
 
-        if starts > 1 or samples:
+        if (starts > 1 or samples) and wall_clock and sample_seconds is not None:
+            draw_key = program_key("draw", policy, data, int(idx.shape[0]), samples, starts, sampling, orders)
+            (t, q), rounds = while_time_left(
+                draw, (t, q), None, min_rounds=0, deadline=time.perf_counter() + _per_batch(sample_seconds, idx),
+                first_cost=0.0 if drawn else first_round_cost(g_first, start_key, draw_key))
+            note_compiled(start_key)
+            if rounds:
+                note_compiled(draw_key)
+            drawn = drawn or rounds > 0
+        elif starts > 1 or samples:
             (t, q), _ = while_time_left(draw, (t, q), _per_batch(sample_seconds, idx))
+            if bar is not None:
+                bar.update(int(idx.shape[0]))
         ts.append(np.asarray(t))
         qs.append(np.asarray(q))
     target, path = np.concatenate(ts), np.concatenate(qs)
@@ -397,10 +444,25 @@ def plan_set(policy: Policy, p: Params, data: EnvData, samples: int = 0, key: ch
     for start in range(0, s, POLISH_BATCH):
         idx = jnp.arange(start, min(start + POLISH_BATCH, s))
         t, q = target[start:start + POLISH_BATCH], path[start:start + POLISH_BATCH]
-        if polish_kicks or polish_seconds:
+        if (polish_kicks or polish_seconds) and wall_clock and polish_seconds is not None:
+            polish_key = program_key("polish", None, data, int(idx.shape[0]), polish_kicks or POLISH_KICKS,
+                                     polish_chains)
+            t, q, rounds = polish(p, data, idx, t, q, jax.random.fold_in(key, start), polish_kicks or POLISH_KICKS,
+                                  polish_chains, min_rounds=0,
+                                  deadline=time.perf_counter() + _per_batch(polish_seconds, idx),
+                                  first_cost=0.0 if polished else first_round_cost(g_first, start_key, polish_key))
+            note_compiled(start_key)
+            if rounds:
+                note_compiled(polish_key)
+            polished = polished or rounds > 0
+        elif polish_kicks or polish_seconds:
             t, q, _ = polish(p, data, idx, t, q, jax.random.fold_in(key, start), polish_kicks or POLISH_KICKS,
                              polish_chains, _per_batch(polish_seconds, idx))
         if repair:
             t, q = _repair_batch(p, data, idx, jnp.asarray(t), jnp.asarray(q))
         target[start:start + POLISH_BATCH], path[start:start + POLISH_BATCH] = np.asarray(t), np.asarray(q)
+        if bar is not None and polishing:
+            bar.update(int(idx.shape[0]))
+    if bar is not None:
+        bar.close()
     return target, path

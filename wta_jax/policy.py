@@ -35,6 +35,13 @@ class Policy:
 
     config: CommonConfig  # the training config of its algorithm (its network() decodes)
     params: Any  # the network's parameter tree
+    extra: dict = dataclasses.field(default_factory=dict)  # provenance; "sample_temperature" once calibrated
+
+    @property
+    def temperature(self) -> float | None:
+        """The sampling temperature calibrated for this policy (:mod:`wta_jax.calibrate`), or ``None``."""
+        value = self.extra.get("sample_temperature")
+        return float(value) if isinstance(value, (int, float)) and value > 0 else None
 
     @property
     def network(self):
@@ -63,9 +70,72 @@ def load_policy(path: str | None = None) -> Policy:
                            f"another observation; retrain it with this version ({FORMAT})")
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise WtaFileError(f"{path} is not a wta-jax parameter file (format {FORMAT})")
-    fields = json.loads(blob["train_config"])  # v3 files carry every field of their algorithm's config
     try:
+        fields = json.loads(blob["train_config"])  # v3 files carry every field of their algorithm's config
+        if not isinstance(fields, dict):
+            raise ValueError("it is not a JSON object")
         cfg = config_class(fields.get("algo", "gsppo"))(**fields)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, KeyError) as exc:
         raise WtaFileError(f"{path}: its training config does not fit this wta-jax: {exc}") from exc
-    return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, blob["params"]))
+    params = blob.get("params")
+    check_params(cfg, params, path)
+    try:
+        extra = json.loads(blob.get("extra") or "{}")
+    except (TypeError, ValueError) as exc:
+        raise WtaFileError(f"{path}: its provenance record (extra) is not JSON: {exc}") from exc
+    return Policy(config=cfg, params=jax.tree_util.tree_map(jnp.asarray, params),
+                  extra=extra if isinstance(extra, dict) else {})
+
+
+def update_extra(path: str, **fields: Any) -> None:
+    """Add ``fields`` to the provenance record of the exported policy at ``path`` (rewritten atomically; the
+    parameters and config are kept byte for byte as they were decoded)."""
+    load_policy(path)  # the file must be a valid policy first
+    with open(path, "rb") as fh:
+        blob = serialization.msgpack_restore(fh.read())
+    extra = json.loads(blob.get("extra") or "{}")
+    extra.update(fields)
+    blob["extra"] = json.dumps(extra)
+    atomic_write_bytes(path, serialization.msgpack_serialize(blob))
+
+
+def expected_shapes(config: CommonConfig) -> Any:
+    """The parameter tree (shapes and dtypes, nothing computed) of ``config``'s network; the networks are
+    independent of ``N``, ``K`` and ``L``, so a one-unit, one-target, one-path observation defines it."""
+    from wta_jax.env import (LATER_FEATURES, OPTION_FEATURES, RESERVE_FEATURES, TARGET_FEATURES, UNIT_FEATURES,
+                             Observation)
+
+    obs = Observation(unit=jnp.zeros((1, UNIT_FEATURES)), targets=jnp.zeros((1, 1, TARGET_FEATURES)),
+                      options=jnp.zeros((1, 1, 1, OPTION_FEATURES)), later=jnp.zeros((1, 1, 1, LATER_FEATURES)),
+                      reserve=jnp.zeros((1, RESERVE_FEATURES)), action_mask=jnp.ones((1, 2), bool),
+                      J_now=jnp.zeros((1,)))
+    net = config.network()
+    rngs = {"params": jax.random.PRNGKey(0), "noise": jax.random.PRNGKey(1)}
+    return jax.eval_shape(lambda: net.init(rngs, net.initial_carry(1), obs, jnp.ones((1,), bool)))
+
+
+def check_params(config: CommonConfig, params: Any, path: str) -> None:
+    """``params`` fit ``config``'s network (same tree, same shapes) and are finite; else a :class:`WtaFileError`
+    naming the file and the first parameter at fault."""
+    import numpy as np
+
+    want = jax.tree_util.tree_flatten_with_path(expected_shapes(config))[0]
+    try:
+        have = dict(jax.tree_util.tree_flatten_with_path(params)[0])
+    except Exception as exc:  # not a tree of arrays
+        raise WtaFileError(f"{path}: its parameters are not a tree of arrays ({exc})") from exc
+    names = {jax.tree_util.keystr(k): k for k in have}
+    for key, leaf in want:
+        name = jax.tree_util.keystr(key)
+        if name not in names:
+            raise WtaFileError(f"{path}: parameter {name} of the {config.algo} network (hidden {config.hidden}) is "
+                               f"missing: the file holds another network's parameters")
+        value = np.asarray(have[names[name]])
+        if value.shape != leaf.shape:
+            raise WtaFileError(f"{path}: parameter {name} has shape {value.shape}, but the {config.algo} network of "
+                               f"its config takes {leaf.shape}")
+        if value.dtype.kind != "f" or not np.isfinite(value).all():
+            raise WtaFileError(f"{path}: parameter {name} holds non-finite or non-float values")
+    extra = sorted(set(names) - {jax.tree_util.keystr(k) for k, _ in want})
+    if extra:
+        raise WtaFileError(f"{path}: parameters {extra[:3]} belong to no part of the {config.algo} network")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from wta_jax.agents.registry import ALGOS
-from wta_jax.config import _f
+from wta_jax.config import _f, check_bounds
 
 ALGO_HELP = ("gsppo | ppo | ppo-ehr | ppo-npe (on-policy, PPO with or without the EHR and NPE) | rainbow | sac | "
              "crossq (off-policy, feed-forward); each has its own defaults, listed per option")
@@ -20,25 +20,27 @@ class CommonConfig:
     """What every algorithm shares: the problem it learns (the policy's own environment) and the budget."""
 
     algo: str = _f("gsppo", ALGO_HELP, list(ALGOS))
-    num_envs: int = _f(512, "environments stepped in parallel")
-    updates: int = _f(300, "updates (each: a rollout, then the algorithm's gradient steps)")
+    num_envs: int = _f(512, "environments stepped in parallel", low=1)
+    updates: int = _f(300, "updates (each: a rollout, then the algorithm's gradient steps)", low=1)
     env_steps: int = _f(0, "total environment steps per seed; > 0 sets --updates to reach at least this "
-                           "many (rounded up to whole chunks)")
-    gamma: float = _f(1.0, "discount (1: the return is minus the environment's final cost, up to a constant)")
-    max_grad_norm: float = _f(0.5, "gradient clipping")
-    hidden: int = _f(32, "width of every layer and of the GRU")
+                           "many (rounded up to whole chunks)", low=0)
+    gamma: float = _f(1.0, "discount (1: the return is minus the environment's final cost, up to a constant)", low=0)
+    max_grad_norm: float = _f(0.5, "gradient clipping", above=0)
+    hidden: int = _f(32, "width of every layer and of the GRU", low=1)
     train_lam: float = _f(0.0, "violation weight lam in the policy's own environment (training reward and "
                                  "planning observations); 0: the set's lam. Every reported J uses the set's "
-                                 "lam, and a feasible plan's J does not depend on it")
+                                 "lam, and a feasible plan's J does not depend on it", low=0)
     train_cover: float = _f(0.5, "cover penalty kappa of the policy's own environment: its cost is J + kappa * "
                                  "(targets short of coverage), a shaping that steers the policy towards feasible "
-                                 "plans (docs/design.md); every reported J is the model's (docs/model.md section 4)")
+                                 "plans (docs/design.md); every reported J is the model's (docs/model.md section 4)",
+                         low=0)
     diagnostics: bool = _f(True, "plasticity diagnostics every update (dormant units, effective ranks, norms; "
                                  "off: their columns hold NaN)")
 
     ALGOS = ALGOS  # the --algo names this class trains (a subclass narrows it)
 
     def __post_init__(self):
+        check_bounds(self)
         if self.algo not in type(self).ALGOS:
             raise ValueError(f"unknown algo {self.algo!r} for {type(self).__name__}; choose one of "
                              f"{', '.join(type(self).ALGOS)}")

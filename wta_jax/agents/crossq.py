@@ -70,13 +70,13 @@ class CrossQConfig(SoftConfig):
     """CrossQ adapted to discrete actions."""
 
     algo: str = _f("crossq", ALGO_HELP, list(ALGOS))
-    updates: int = _f(800, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    updates: int = _f(800, "updates (each: one episode per environment, then grad_steps gradient steps)", low=1)
     adam_b1: float = _f(0.5, "Adam beta1 of every network (the authors' 0.5)")
     policy_delay: int = _f(1, "critic steps per policy and temperature step (the authors' 3 leaves a short run's "
-                              "actor few steps)")
+                              "actor few steps)", low=1)
     brn_warmup: float = _f(0.1, "share of the run's critic steps during which batch renormalisation is plain "
-                                "batch normalisation")
-    brn_momentum: float = _f(0.99, "momentum of the running statistics")
+                                "batch normalisation", low=0)
+    brn_momentum: float = _f(0.99, "momentum of the running statistics", low=0)
     critic_norm: str = _f("shared", "batch renormalisation in the critics: 'shared' (the reserve is one more option "
                                     "of the normalised hidden layer, one output layer), 'separate' (the reserve "
                                     "and option layers normalised apart) or 'none' (SAC without target networks, "

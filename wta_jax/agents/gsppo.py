@@ -49,26 +49,26 @@ from wta_jax.config import _f
 class GsppoConfig(CommonConfig):
     """GSPPO and its ablations: PPO with the EHR (GRU memory) and NPE."""
 
-    num_steps: int = _f(28, "rollout length per update (steps per environment)")
-    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)")
-    update_epochs: int = _f(4, "PPO epochs per update")
-    num_minibatches: int = _f(4, "minibatches per epoch")
-    gae_lambda: float = _f(0.95, "GAE lambda")
-    clip_eps: float = _f(0.2, "PPO clip")
-    vf_coef: float = _f(0.5, "value-loss weight")
-    ent_start: float = _f(0.02, "entropy bonus at the first update")
-    ent_end: float = _f(0.001, "entropy bonus at the last update")
-    lr_start: float = _f(1e-3, "learning rate at the first update")
-    lr_end: float = _f(1e-4, "learning rate at the last update")
+    num_steps: int = _f(28, "rollout length per update (steps per environment)", low=1)
+    seq_len: int = _f(14, "sequence length n_len of the recurrent minibatches (divides num_steps)", low=1)
+    update_epochs: int = _f(4, "PPO epochs per update", low=1)
+    num_minibatches: int = _f(4, "minibatches per epoch", low=1)
+    gae_lambda: float = _f(0.95, "GAE lambda", low=0)
+    clip_eps: float = _f(0.2, "PPO clip", above=0)
+    vf_coef: float = _f(0.5, "value-loss weight", low=0)
+    ent_start: float = _f(0.02, "entropy bonus at the first update", low=0)
+    ent_end: float = _f(0.001, "entropy bonus at the last update", low=0)
+    lr_start: float = _f(1e-3, "learning rate at the first update", above=0)
+    lr_end: float = _f(1e-4, "learning rate at the last update", above=0)
     npe_encoder: float = _f(1e-3, "NPE beta of the encoder (EHR included): the share of a fresh initialisation "
-                                  "mixed in after every update (docs/design.md says why 1e-3)")
-    npe_policy: float = _f(1e-3, "NPE beta of the policy head")
-    npe_value: float = _f(1e-3, "NPE beta of the value head")
+                                  "mixed in after every update (docs/design.md says why 1e-3)", low=0)
+    npe_policy: float = _f(1e-3, "NPE beta of the policy head", low=0)
+    npe_value: float = _f(1e-3, "NPE beta of the value head", low=0)
     layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
     imitation_coef: float = _f(0.0, "weight of a behaviour-cloning term beside the PPO loss: the cross-entropy of "
                                     "the training sets' exact plans' actions (solved once and cached beside each "
                                     "set; wta_jax.agents.imitation), on one minibatch of plans per update; 0: "
-                                    "pure RL")
+                                    "pure RL", low=0)
 
     ALGOS = ("gsppo", "ppo", "ppo-ehr", "ppo-npe")
 

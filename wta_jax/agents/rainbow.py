@@ -63,17 +63,17 @@ class RainbowConfig(ReplayConfig):
     """Rainbow DQN."""
 
     algo: str = _f("rainbow", ALGO_HELP, list(ALGOS))
-    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)")
-    adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)")
-    n_step: int = _f(3, "n of the n-step returns (cut at episode ends)")
-    num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)")
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)", low=1)
+    adam_eps: float = _f(1.5e-4, "Adam epsilon (Rainbow's)", above=0)
+    n_step: int = _f(3, "n of the n-step returns (cut at episode ends)", low=1)
+    num_atoms: int = _f(133, "C51 atoms (the support is the final cost, see wta_jax.agents.rainbow)", low=2)
     v_min: float = _f(-2.0, "lowest atom, a final cost of the policy's environment")
     v_max: float = _f(64.0, "highest atom (costs above count as v_max); the all-reserve plan costs lam z_min K + "
                             "kappa K: 40 on s1, 60 on s2 with the default constants")
-    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's own is 0.5)")
-    per_alpha: float = _f(0.5, "priority exponent of the replay")
-    per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1")
-    target_every: int = _f(25, "updates between copies of the online network to the target")
+    noisy_sigma: float = _f(0.1, "sigma_0 of the factorised noisy layers (Rainbow's own is 0.5)", low=0)
+    per_alpha: float = _f(0.5, "priority exponent of the replay", low=0)
+    per_beta: float = _f(0.4, "importance-weight exponent at the first update, annealed to 1", low=0)
+    target_every: int = _f(25, "updates between copies of the online network to the target", low=1)
 
     ALGOS = ("rainbow",)
 

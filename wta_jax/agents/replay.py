@@ -43,15 +43,15 @@ class ReplayConfig(CommonConfig):
     """What the off-policy baselines share. One update runs one whole episode in each environment
     (``num_envs * N`` steps), stores its transitions, then takes ``grad_steps`` gradient steps."""
 
-    num_envs: int = _f(256, "environments, one whole episode each per update")
-    updates: int = _f(2000, "updates (each: one episode per environment, then grad_steps gradient steps)")
-    max_grad_norm: float = _f(10.0, "gradient clipping")
-    lr: float = _f(1e-3, "learning rate (Adam) of every network")
-    buffer_size: int = _f(100_000, "replay buffer capacity (transitions)")
-    batch_size: int = _f(256, "minibatch size")
+    num_envs: int = _f(256, "environments, one whole episode each per update", low=1)
+    updates: int = _f(2000, "updates (each: one episode per environment, then grad_steps gradient steps)", low=1)
+    max_grad_norm: float = _f(10.0, "gradient clipping", above=0)
+    lr: float = _f(1e-3, "learning rate (Adam) of every network", above=0)
+    buffer_size: int = _f(100_000, "replay buffer capacity (transitions)", low=1)
+    batch_size: int = _f(256, "minibatch size", low=1)
     grad_steps: int = _f(16, "gradient steps per update (fewer leave each transition replayed less than once "
-                             "and the networks under-trained; docs/measurements.md)")
-    learning_starts: int = _f(5_000, "environment steps before the first gradient step")
+                             "and the networks under-trained; docs/measurements.md)", low=1)
+    learning_starts: int = _f(5_000, "environment steps before the first gradient step", low=0)
 
     ALGOS = ("rainbow", "sac", "crossq")
 

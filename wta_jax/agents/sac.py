@@ -58,14 +58,14 @@ from wta_jax.config import _f
 class SoftConfig(ReplayConfig):
     """What discrete SAC and CrossQ share: the actor, the twin critics and the temperature."""
 
-    critic_hidden: int = _f(64, "width of the critics")
-    init_alpha: float = _f(0.01, "initial temperature")
-    target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)")
+    critic_hidden: int = _f(64, "width of the critics", low=1)
+    init_alpha: float = _f(0.01, "initial temperature", above=0)
+    target_entropy: float = _f(0.3, "target entropy of a state, as a share of log(number of legal actions)", low=0)
     entropy: str = _f("flat", "the entropy regularised: of the flattened action ('flat') or of the choice alone, "
                               "reserve or which target ('branch'; target: share of log(legal choices))",
                       ["flat", "branch"])
     n_step: int = _f(1, "n of the critics' n-step soft targets (rewards of n steps, cut at episode ends, then the "
-                        "soft value of the state n steps on; the entropy of the states between is left out)")
+                        "soft value of the state n steps on; the entropy of the states between is left out)", low=1)
     actor_q: str = _f("min", "what the policy step reads of the twin critics: their minimum (SAC's) or their mean",
                       ["min", "mean"])
     actor_loss: str = _f("forward-kl", "the policy step: SAC's reverse KL to the critics' Boltzmann policy "
@@ -94,7 +94,7 @@ class SACConfig(SoftConfig):
     """Discrete SAC."""
 
     algo: str = _f("sac", ALGO_HELP, list(ALGOS))
-    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)")
+    updates: int = _f(1000, "updates (each: one episode per environment, then grad_steps gradient steps)", low=1)
     tau: float = _f(0.005, "Polyak step of the target critics")
 
     ALGOS = ("sac",)

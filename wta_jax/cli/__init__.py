@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("evaluate", "score plans: J, T, M, S, De, V, feasibility, path length, makespan"),
     "render": ("render", "draw a scenario (and a plan) as a PNG"),
     "export": ("export", "write a plan of a set as GeoJSON (longitude/latitude)"),
+    "calibrate": ("calibrate", "pick a policy's sampling temperature on validation scenarios, stored in its file"),
     "bench": ("bench", "print speed and memory figures"),
     "demo": ("demo", "the main job in miniature: prep, train, plan, compare with exact, render"),
 }

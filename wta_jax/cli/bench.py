@@ -20,7 +20,7 @@ class Config:
                             "that algorithm, or all seven",
                    ["all", *ALGOS])
     map: str | None = _f(None, "map for prep (default: the bundled map)")
-    count: int = _f(20, "scenarios per family (prep) or per solver check (model)")
+    count: int = _f(20, "scenarios per family (prep) or per solver check (model)", low=1)
     seed: int = _f(12345, "seed of the benchmark's scenarios")
     policy: str | None = _f(None, "with --what plan: the trained policy whose guarded greedy planning is timed "
                                   "(default: the shipped one)")

@@ -13,11 +13,11 @@ PARAMS = False  # whether it takes --param NAME=VALUE (model constants)
 class Config:
     out: str = _f("demo", "folder for the demo's files")
     map: str | None = _f(None, "map (default: the bundled Helsinki map)")
-    train_count: int = _f(200, "training scenarios (s1)")
-    test_count: int = _f(32, "held-out scenarios (s1, another seed)")
-    updates: int = _f(40, "PPO updates")
-    num_envs: int = _f(256, "environments")
-    samples: int = _f(16, "sampled rollouts per scenario for the sampled plan")
+    train_count: int = _f(200, "training scenarios (s1)", low=1)
+    test_count: int = _f(32, "held-out scenarios (s1, another seed)", low=1)
+    updates: int = _f(40, "PPO updates", low=1)
+    num_envs: int = _f(256, "environments", low=1)
+    samples: int = _f(16, "sampled rollouts per scenario for the sampled plan", low=0)
 
 
 def run(cfg: Config, args: argparse.Namespace) -> int:

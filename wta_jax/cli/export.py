@@ -14,7 +14,7 @@ PARAMS = False  # whether it takes --param NAME=VALUE (model constants)
 class Config:
     set: str = _f("scenarios.npz", "scenario set (.npz)")
     plans: str = _f("plans.json", "plan file (JSON, one plan per scenario; or a plan.json of wta assign)")
-    index: int = _f(0, "scenario index in the set")
+    index: int = _f(0, "scenario index in the set", low=0)
     out: str = _f("plan.geojson", "output GeoJSON: the plan's paths, units and targets")
     candidates: str | None = _f(None, "also write every candidate path of the scenario to this GeoJSON file")
 
@@ -22,8 +22,9 @@ class Config:
 def run(cfg: Config, args: argparse.Namespace) -> int:
     from wta_jax.describe import plan_record
     from wta_jax.geojson import candidates_geojson, plan_geojson, write_geojson
-    from wta_jax.io import load_plans, load_set, plans_to_arrays
+    from wta_jax.io import check_output, load_plans, load_set, plans_to_arrays
 
+    check_output(cfg.out, "GeoJSON")
     data = load_set(cfg.set)
     s = data["path_valid"].shape[0]
     if not 0 <= cfg.index < s:

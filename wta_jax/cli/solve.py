@@ -16,29 +16,43 @@ class Config:
     method: str = _f("local", "solver", ["exact", "ga", "greedy", "ils", "local", "random"])
     out: str = _f("plans.json", "output plan file (JSON)")
     seed: int = _f(0, "random seed (ga, local, random)")
-    time_limit: float | None = _f(None, "seconds per scenario for the heuristics (local, ils, ga run in rounds)")
-    samples: int = _f(1, "random: best of this many rollouts")
-    chains: int = _f(32, "local, ils: parallel annealing / iterated-descent chains")
-    steps: int = _f(2000, "local: annealing steps per round")
-    kicks: int = _f(32, "ils: kicks per chain per round (each moves 3 units, then descends)")
-    population: int = _f(128, "ga: population")
-    generations: int = _f(200, "ga: generations per round")
+    seconds_per_scenario: float | None = _f(
+        None, "seconds per scenario of wall time for the heuristics, compilation included (local, ils, ga run in "
+              "rounds while one fits; the first round's compile cannot be interrupted, so a limit shorter than it "
+              "keeps the greedy start plan)", above=0, aliases=("--time-limit",))
+    samples: int = _f(1, "random: best of this many rollouts", low=1)
+    chains: int = _f(32, "local, ils: parallel annealing / iterated-descent chains", low=1)
+    steps: int = _f(2000, "local: annealing steps per round", low=1)
+    kicks: int = _f(32, "ils: kicks per chain per round (each moves 3 units, then descends)", low=1)
+    population: int = _f(128, "ga: population", low=2)
+    generations: int = _f(200, "ga: generations per round", low=1)
 
 
 def run(cfg: Config, args: argparse.Namespace) -> int:
     import numpy as np
 
     from wta_jax.env import make_env_data
-    from wta_jax.io import arrays_to_plans, load_set, set_params, write_plans
+    from wta_jax.io import arrays_to_plans, check_output, load_set, set_params, write_plans
     from wta_jax.model import scenarios_from_set
     from wta_jax.solvers import solve
 
+    check_output(cfg.out, "plan file")
     data = load_set(cfg.set)
+    if cfg.method == "exact":  # before the derived quantities are computed
+        from wta_jax.solvers.exact import MAX_UNITS, TooLargeError
+
+        n_real = int(np.asarray(data.get("unit_mask", np.ones(data["unit_type"].shape, bool))).sum(axis=1).max())
+        if n_real > MAX_UNITS:
+            raise TooLargeError(f"exact handles at most {MAX_UNITS} units; {cfg.set} has {n_real}. Use --method "
+                                f"local or ils (with --seconds-per-scenario)")
+        if cfg.seconds_per_scenario is not None:
+            print("note: --seconds-per-scenario does not bound the exact solver (it always runs to the optimum)",
+                  file=sys.stderr)
     params = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), params)
-    res = solve(cfg.method, params, env_data, seed=cfg.seed, time_limit=cfg.time_limit, samples=cfg.samples,
+    res = solve(cfg.method, params, env_data, seed=cfg.seed, time_limit=cfg.seconds_per_scenario, samples=cfg.samples,
                 chains=cfg.chains, steps=cfg.steps, population=cfg.population, generations=cfg.generations,
-                kicks=cfg.kicks)
+                kicks=cfg.kicks, progress=f"solve {cfg.method}", wall_clock=True)
     write_plans(cfg.out, arrays_to_plans(res.target, res.path))
     s = len(res.found)
     missing = np.flatnonzero(~res.found)

@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 
 from wta_jax.agents.registry import config_class, config_classes
 from wta_jax.config import _f, config_from_args
 
 PARAMS = False  # whether it takes --param NAME=VALUE (model constants)
+CALIBRATION_COUNT = 64  # validation scenarios of the temperature's calibration
+CALIBRATION_SEED = 100_003  # their seed: --set-seed plus this, apart from the seeds the experiments hold out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -21,16 +24,20 @@ class Config:
     set: tuple[str, ...] = _f((), "training set(s) (.npz); several are padded to a common size and trained on "
                                   "together; default: prepare one per --family on --map")
     map: str | None = _f(None, "map for the prepared training set (default: the bundled map)")
-    count: int = _f(1000, "scenarios in each prepared training set")
+    count: int = _f(1000, "scenarios in each prepared training set", low=1)
     set_seed: int = _f(0, "seed of the prepared training set")
-    seeds: int = _f(1, "independent training seeds, vmapped in one program")
+    seeds: int = _f(1, "independent training seeds, vmapped in one program", low=1)
     seed: int = _f(0, "base random seed")
     out: str = _f("checkpoints/run", "run folder")
     resume: bool = _f(False, "continue from the last checkpoint in --out")
-    chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)")
+    chunk: int = _f(10, "updates per compiled chunk (progress line and checkpoint after each)", low=1)
     distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
     init: str | None = _f(None, "start from these exported parameters (a params.msgpack of the same algorithm and "
                                 "network); the optimiser starts afresh")
+    calibrate: bool = _f(True, "after a stochastic policy's training on sets prepared here, pick its sampling "
+                               "temperature on 64 validation scenarios drawn like the first "
+                               "family's set (seed --set-seed + 100003) and store it in params.msgpack "
+                               "(wta calibrate does it for any set)")
     optima: str = _f("auto", "exact optima of the training scenarios, for the normalised_reward column of "
                              "metrics.csv: auto (solved once where the exact solver handles the set, cached "
                              "beside it as <set>.optima.npz), off (the column holds NaN)", ["auto", "off"])
@@ -49,8 +56,13 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         raise ValueError(f"--algo {algo} has no option {', '.join('--' + n.replace('_', '-') for n in foreign)}")
     train_cfg = config_from_args(cls, args)
     set_paths, record = list(cfg.set), {}
+    validation = None
     if not set_paths:  # drawn before JAX's runtime starts: the workers are forked
         set_paths, record["prepared_set"] = prepare_sets(cfg.family, cfg.count, cfg.set_seed, cfg.map, cfg.out)
+        if cfg.calibrate and train_cfg.stochastic:
+            first = cfg.family.split(",")[0].strip()
+            (validation,), _ = prepare_sets(first, CALIBRATION_COUNT, cfg.set_seed + CALIBRATION_SEED, cfg.map,
+                                            cfg.out, prefix="valid")
     import jax
 
     if cfg.distributed:
@@ -63,4 +75,8 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
                         resume=cfg.resume, record=record, init_params=init_params)
     print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "
           f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
+    if validation is not None:
+        from wta_jax.cli.calibrate import Config as CalibrateConfig, run as calibrate
+
+        calibrate(CalibrateConfig(params=os.path.join(cfg.out, "params.msgpack"), set=validation), args)
     return 0

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import zipfile
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +18,8 @@ from wta_jax.env import EnvData
 from wta_jax.io import file_sha256
 from wta_jax.model import cost_set
 from wta_jax.params import Params
-from wta_jax.rounds import while_time_left
+from wta_jax.compile_cache import note_compiled
+from wta_jax.rounds import first_round_cost, while_time_left
 from wta_jax.solvers.exact import MAX_UNITS, TooLargeError, solve_exact
 
 METHODS = ("exact", "ga", "greedy", "ils", "local", "random")
@@ -40,20 +43,32 @@ def _numpy_scenario(data: EnvData, s: int) -> dict:
 
 def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: float | None = None,
           samples: int = 1, chains: int = 32, steps: int = 2000, population: int = 128,
-          generations: int = 200, batch: int = 256, progress: str | None = None, kicks: int = 32) -> SolveResult:
+          generations: int = 200, batch: int = 256, progress: str | None = None, kicks: int = 32,
+          wall_clock: bool = False) -> SolveResult:
     """Solve every scenario of ``data`` with ``method``.
 
     The heuristics start from the myopic greedy plan (repaired): ``local`` anneals (``chains`` x ``steps``, then
     descent), ``ils`` runs iterated descent (``chains`` x ``kicks``), ``ga`` evolves a population.
     ``time_limit`` (seconds per scenario) bounds them: ``local``, ``ils`` and ``ga`` run in rounds, each
     from the best plans so far, while the batch's time left exceeds the last round's
-    (:func:`wta_jax.rounds.while_time_left`); at least one round. ``progress``: a label for a progress line on
-    stderr while ``exact`` works through the scenarios (default: none).
+    (:func:`wta_jax.rounds.while_time_left`); at least one round. ``progress``: a label for a progress bar on
+    stderr (scenarios solved, rate, ETA), shown once solving has run for a few seconds (default: none).
+
+    ``wall_clock=True`` makes ``time_limit`` a promise on the wall time, compilation included: each batch's
+    budget (``time_limit`` times its scenarios) counts from the batch's start, its greedy start plan included,
+    and a round of the search starts only where it is expected to end in time
+    (:func:`wta_jax.rounds.while_time_left`'s ``deadline``), so a budget shorter than the first round's
+    compilation gives the greedy start plan. The command line runs so.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     s_count = data.num_scenarios
     t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from wta_jax.preprocessing.progress import Progress
+
+        bar = Progress(s_count, progress, unit="scen", delay=3.0)
     if method == "exact":
         n_real = int(np.asarray(data.scen.unit_mask).sum(axis=1).max())
         if n_real > MAX_UNITS:
@@ -63,11 +78,6 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
         path = np.zeros((s_count, n), np.int32)
         found = np.zeros(s_count, bool)
         opt = np.full(s_count, np.inf)
-        bar = None
-        if progress:
-            from wta_jax.preprocessing.progress import Progress
-
-            bar = Progress(s_count, progress, unit="scen")
         for s in range(s_count):
             res = solve_exact(_numpy_scenario(data, s), p)
             if res is not None:
@@ -81,9 +91,11 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
 
     key = jax.random.PRNGKey(seed)
     ts, qs = [], []
+    compiled = False  # whether the search's round has run once (compiled) in this call
     for start in range(0, s_count, batch):
         idx = jnp.arange(start, min(start + batch, s_count))
         budget = None if time_limit is None else time_limit * idx.shape[0]
+        b0 = time.perf_counter()
         key, k1 = jax.random.split(key)
         if method == "random":
             t, q = random_set(p, data, idx, k1, samples)
@@ -99,9 +111,24 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
                         return (*iterated_set(p, data, idx, t, q, k2, chains, kicks), key)
                     return (*ga_set(p, data, idx, t, q, k2, population, generations), key)
 
-                (t, q, key), _ = while_time_left(search, (t, q, key), budget)
+                if wall_clock and budget is not None:
+                    g = time.perf_counter() - b0  # the greedy start, compile included
+                    sizes = f"{tuple(data.scen.path_valid.shape[1:])}x{int(idx.shape[0])}"
+                    start_key = f"greedy:{sizes}"
+                    round_key = f"{method}:{sizes}:{chains}:{steps}:{kicks}:{population}:{generations}"
+                    (t, q, key), rounds = while_time_left(
+                        search, (t, q, key), None, min_rounds=0, deadline=b0 + budget,
+                        first_cost=0.0 if compiled else first_round_cost(g, start_key, round_key))
+                    note_compiled(start_key)
+                    if rounds:
+                        note_compiled(round_key)
+                    compiled = compiled or rounds > 0
+                else:
+                    (t, q, key), _ = while_time_left(search, (t, q, key), budget)
         ts.append(np.asarray(t))
         qs.append(np.asarray(q))
+        if bar is not None:
+            bar.update(int(idx.shape[0]))
     target, path = np.concatenate(ts), np.concatenate(qs)
     fig = cost_set(data.scen, data.der, p, jnp.asarray(target), jnp.asarray(path))
     return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
@@ -125,7 +152,7 @@ def _exact_cache(set_path: str, digest: str, keys: tuple[str, ...]) -> dict | No
         with np.load(cache, allow_pickle=False) as z:
             if str(z["set_sha256"]) == digest and all(k in z.files for k in keys):
                 return {k: z[k] for k in keys}
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
         pass  # unreadable or foreign: solve anew and overwrite
     return None
 

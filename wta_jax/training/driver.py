@@ -147,13 +147,61 @@ def save_checkpoint(folder: str, step: int, runner) -> None:
     mgr.close()
 
 
-def latest_checkpoint(folder: str) -> int | None:
+def checkpoint_steps(folder: str) -> list[int]:
+    """The updates the checkpoints in ``folder`` were saved at, newest first."""
     if not os.path.isdir(folder):
-        return None
+        return []
     mgr = _ckpt_manager(folder)
-    step = mgr.latest_step()
+    steps = sorted(mgr.all_steps(), reverse=True)
     mgr.close()
-    return step
+    return steps
+
+
+def restore_latest(folder: str, like, stream=sys.stderr):
+    """``(runner, step)`` from the newest readable checkpoint in ``folder``: one that cannot be read (a crash
+    while it was written, a damaged disk) is named and the one before it taken. ``ValueError`` when none is."""
+    errors = []
+    for step in checkpoint_steps(folder):
+        try:
+            runner = restore_checkpoint(folder, step, like)
+        except ValueError as exc:
+            if "does not match this config" in str(exc):
+                raise
+            errors.append(f"update {step}: {exc}")
+        except Exception as exc:  # orbax and tensorstore raise many kinds for damaged files
+            errors.append(f"update {step}: {type(exc).__name__}: {str(exc)[:200]}")
+        else:
+            if errors:
+                print(f"resume: the checkpoint at {errors[0]} is unreadable; going on from the one at update "
+                      f"{step}", file=stream)
+            return runner, step
+        if len(errors) == 1:
+            print(f"resume: the checkpoint at {errors[0]} is unreadable", file=stream)
+    raise ValueError(f"--resume: no readable checkpoint in {folder} ({'; '.join(errors) or 'none saved'})")
+
+
+class TrainingDiverged(ValueError):
+    """A non-finite loss or parameter: the run stops, its last checkpoint is the last good state."""
+
+
+def divergence(metrics: dict, params, columns: tuple[str, ...]) -> str | None:
+    """Where a chunk went non-finite, in words (``None`` where it did not): the first update and seed whose
+    loss (a ``*loss`` column of ``metrics``, ``[seeds, chunk]``) is NaN or infinite, or the first seed whose
+    parameters (``[seeds, ...]`` leaves) hold a non-finite value after the chunk."""
+    for name in (c for c in columns if c.endswith("loss") and c in metrics):
+        values = np.asarray(metrics[name])
+        bad = ~np.isfinite(values)
+        if bad.any():
+            s, u = (int(i) for i in np.argwhere(bad)[0])
+            return f"{name} is {values[s, u]} at update {int(np.asarray(metrics['update'])[s, u])} of seed {s}"
+    finite = [np.asarray(jnp.isfinite(x).reshape(x.shape[0], -1).all(axis=1))
+              for x in jax.tree_util.tree_leaves(params)]
+    if finite:
+        ok = np.logical_and.reduce(finite)
+        if not ok.all():
+            return f"the parameters of seed {int(np.flatnonzero(~ok)[0])} are non-finite after update " \
+                   f"{int(np.asarray(metrics['update']).max())}"
+    return None
 
 
 def restore_checkpoint(folder: str, step: int, like):
@@ -233,8 +281,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     done_updates = 0
     before = 0.0  # wall seconds of the calls before a resume, up to the checkpoint it resumes from
     if resume:  # what can refuse a resume, before anything is compiled or written
-        step = latest_checkpoint(ckpt)
-        if step is None:
+        if not checkpoint_steps(ckpt):
             raise FileNotFoundError(f"--resume: no checkpoint in {ckpt}")
         with open(config_path, encoding="utf-8") as fh:
             old = json.load(fh)
@@ -251,7 +298,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     if init_params is not None:
         runner = runner.replace(params=with_params(runner.params, init_params))
     if resume:
-        runner = restore_checkpoint(ckpt, step, runner)
+        runner, step = restore_latest(ckpt, runner, stream)
         done_updates = step
         rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
         elapsed = old.get("elapsed", {})
@@ -273,6 +320,13 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         runner, metrics = trainer.run_chunk(runner)
         jax.block_until_ready(metrics)
         dt = time.perf_counter() - t0
+        bad = divergence(metrics, runner.params, columns)
+        if bad:  # nothing of this chunk is kept: the checkpoint before it is the last good state
+            where = (f"the last good checkpoint is update {done_updates} in {ckpt} (--resume goes on from it; "
+                     f"a lower learning rate may avoid it)" if done_updates else "no update finished before it")
+            meta["stopped"] = f"non-finite training: {bad}"
+            atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+            raise TrainingDiverged(f"training stopped in {out}: {bad}; {where}")
         if t_compile is None:
             t_compile = dt
         done_updates += trainer.chunk

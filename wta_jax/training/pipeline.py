@@ -14,9 +14,10 @@ import numpy as np
 from wta_jax.params import Params
 
 
-def prepare_sets(families: str, count: int, seed: int, map_path: str | None, out: str) -> tuple[list[str], dict]:
-    """Training sets for comma-separated ``families`` (``"s1"``, ``"s1,s2,s3"``), drawn on ``map_path`` (None:
-    the bundled map) into ``out/train_<family>_<count>_<seed>.npz`` unless already there: ``(paths, record)``,
+def prepare_sets(families: str, count: int, seed: int, map_path: str | None, out: str,
+                 prefix: str = "train") -> tuple[list[str], dict]:
+    """Sets for comma-separated ``families`` (``"s1"``, ``"s1,s2,s3"``), drawn on ``map_path`` (None: the
+    bundled map) into ``out/<prefix>_<family>_<count>_<seed>.npz`` unless already there: ``(paths, record)``,
     the record for ``config.json``."""
     from wta_jax.preprocessing.scenarios import FAMILIES, generate_set, load_map, write_set
 
@@ -28,7 +29,7 @@ def prepare_sets(families: str, count: int, seed: int, map_path: str | None, out
     os.makedirs(out, exist_ok=True)
     ctx, paths = None, []
     for family in names:
-        path = os.path.join(out, f"train_{family}_{count}_{seed}.npz")
+        path = os.path.join(out, f"{prefix}_{family}_{count}_{seed}.npz")
         if not os.path.exists(path):
             params = Params().to_dict()
             ctx = ctx or load_map(map_path, params)
