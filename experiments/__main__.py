@@ -33,6 +33,10 @@ STUDIES = {
     "policy-sizes": ("experiments.studies.policy_sizes", (), "policies side by side on every size and map"),
     "best-of-64": ("experiments.studies.best_of_64", (), "64 rollouts split between unit orders and samples"),
     "evaluate-policy": ("experiments.studies.evaluate_policy", (), "one policy's held-out evaluation"),
+    "gym-speed": ("experiments.studies.gym_speed", (), "the gymnasium doors' env steps/s, raw and under "
+                                                       "MaskablePPO"),
+    "city-maps": ("experiments.studies.city_maps", (), "load_map and wta assign on every map, all-pairs paths "
+                                                       "cached or recomputed"),
 }
 COMMANDS = {**PAPER, **STUDIES}
 ALL = ("curves", "ablation", "table3", "timing", "weights", "plasticity")  # what `all` runs, then `report`

@@ -96,7 +96,8 @@ def segment_free(free: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class MapGraph:
     """The corner graph of one map, with all-pairs shortest paths.
 
-    ``nodes [M, 2]`` int pixel ``(col, row)``; ``dist [M, M]`` float64 metres (inf where unreachable); ``pred [M, M]`` int32, ``pred[u, v]`` the
+    ``nodes [M, 2]`` int pixel ``(col, row)``; ``dist [M, M]`` float64 metres (inf where unreachable); ``pred [M, M]`` int (int16 from the cache),
+    ``pred[u, v]`` the
     node before ``v`` on the shortest path from ``u`` (-9999 at ``u`` itself or when unreachable).
     """
 

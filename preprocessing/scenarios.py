@@ -135,7 +135,7 @@ def load_map(path: str | None, params: Mapping[str, Any], raster_res: float | No
         if os.path.exists(cache_file):
             try:
                 with np.load(cache_file) as z:
-                    graph = _graph_from_edges(raster, z["nodes"], z["edges"])
+                    graph = _graph_from_edges(raster, z["nodes"], z["edges"], _all_pairs_files(cache_file))
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
                 graph = None  # a damaged cache is rebuilt
     if graph is None:
@@ -148,6 +148,8 @@ def load_map(path: str | None, params: Mapping[str, Any], raster_res: float | No
                 atomic_write_bytes(cache_file, buf.getvalue())
             except OSError:
                 pass  # a read-only cache folder only costs time
+    if cache_file is not None and "all_pairs" in graph.seconds:  # computed here: kept for the next command
+        _save_all_pairs(cache_file, graph)
     t2 = time.perf_counter()
     rows, cols = np.nonzero(raster.component == raster.main_component)
     main = np.stack([cols, rows], axis=1).astype(np.int32)
@@ -166,9 +168,42 @@ def context_from_raster(raster: MapRaster, source: str = "<array>", crs: dict | 
                       seconds={"raster": 0.0, "graph": time.perf_counter() - t0})
 
 
-def _graph_from_edges(raster: MapRaster, nodes: np.ndarray, edges: np.ndarray) -> MapGraph:
+def _all_pairs_files(cache_file: str) -> tuple[str, str]:
+    """The cached all-pairs arrays beside a map's graph cache: ``dist`` float64, ``pred`` int16 or int32."""
+    stem = os.path.splitext(cache_file)[0]
+    return stem + ".dist.npy", stem + ".pred.npy"
+
+
+def _save_all_pairs(cache_file: str, graph: MapGraph) -> None:
+    """Keep a map's all-pairs shortest paths beside its graph cache (exact float64 distances: the sets drawn
+    from the cache are byte for byte those drawn from a fresh computation), predecessors as int16 where the
+    corners fit. About ``10 M^2`` bytes: 28 MB for 1,682 corners, 161 MB for 4,011."""
+    m = len(graph.nodes)
+    pred = graph.pred.astype(np.int16) if m < 2 ** 15 else graph.pred
+    for path, array in zip(_all_pairs_files(cache_file), (graph.dist, pred)):
+        try:
+            buf = io.BytesIO()
+            np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+            atomic_write_bytes(path, buf.getvalue())
+        except OSError:
+            return  # a full or read-only cache folder only costs time
+
+
+def _graph_from_edges(raster: MapRaster, nodes: np.ndarray, edges: np.ndarray,
+                      all_pairs_files: tuple[str, str] | None = None) -> MapGraph:
+    """The graph from its cached corners and edges; its all-pairs shortest paths from their cache files where
+    these fit (else computed, and ``seconds["all_pairs"]`` says so)."""
     t0 = time.perf_counter()
     m = len(nodes)
+    if all_pairs_files is not None and all(os.path.exists(f) for f in all_pairs_files):
+        try:
+            dist = np.load(all_pairs_files[0], mmap_mode="r", allow_pickle=False)
+            pred = np.load(all_pairs_files[1], mmap_mode="r", allow_pickle=False)
+            if dist.shape == (m, m) and pred.shape == (m, m) and dist.dtype == np.float64 and pred.dtype.kind == "i":
+                return MapGraph(nodes=nodes, edges=edges, dist=dist, pred=pred,
+                                seconds={"cached": 1.0, "all_pairs_loaded": time.perf_counter() - t0})
+        except (OSError, ValueError):
+            pass  # damaged: computed again and rewritten
     length = np.linalg.norm((nodes[edges[:, 1]] - nodes[edges[:, 0]]).astype(np.float64), axis=1) * raster.grid.res
     dist, pred = all_pairs(m, edges, length)
     return MapGraph(nodes=nodes, edges=edges, dist=dist, pred=pred,

@@ -77,3 +77,84 @@ def test_bad_actions_and_steps_after_the_end(zug_set):
     a, _ = env.reset(seed=5)
     b, _ = env.reset(seed=5)
     jax.tree_util.tree_map(np.testing.assert_array_equal, a, b)
+
+
+def _flat(obs: dict) -> np.ndarray:
+    return np.concatenate([np.asarray(obs[f], np.float32).ravel() for f in ("unit", "targets", "options", "later",
+                                                                           "reserve", "J_now")])
+
+
+@pytest.mark.parametrize("flatten", [False, True])
+def test_the_vector_door_steps_as_its_single_environments(zug_set, flatten):
+    """make_vec_env: every environment of the batch, step for step, is a WtaAssignmentEnv given the same
+    scenario and actions (observations, masks, rewards, ends, final figures), across same-step autoresets."""
+    from wta_jax.gym import make_vec_env
+
+    n = 3
+    venv = make_vec_env(zug_set, n, flatten=flatten)
+    singles = [WtaAssignmentEnv(zug_set) for _ in range(n)]
+    start = np.array([0, 1, 2]) % venv.num_scenarios
+    obs, info = venv.reset(seed=5, options={"index": start})
+    sobs = [e.reset(options={"index": int(i)})[0] for e, i in zip(singles, start)]
+    rng = np.random.default_rng(1)
+    episodes = 0
+    for _ in range(3 * singles[0].env.N):
+        masks = venv.action_masks()
+        for i in range(n):
+            np.testing.assert_array_equal(masks[i], singles[i].action_masks())
+            got = obs[i] if flatten else _flat({k: v[i] for k, v in obs.items()})
+            np.testing.assert_allclose(got, _flat(sobs[i]), rtol=1e-6, atol=1e-6)
+        actions = np.array([rng.choice(np.flatnonzero(m)) for m in masks])
+        obs, reward, done, truncated, info = venv.step(actions)
+        assert not truncated.any()
+        for i in range(n):
+            o, r, d, _, si = singles[i].step(int(actions[i]))
+            assert reward[i] == pytest.approx(r, rel=1e-6, abs=1e-6) and done[i] == d
+            if d:
+                episodes += 1
+                assert info["J"][i] == pytest.approx(si["figures"]["J"], rel=1e-6)
+                assert info["feasible"][i] == si["figures"]["feasible"]
+                final = info["final_obs"][i] if flatten else _flat({k: v[i] for k, v in info["final_obs"].items()})
+                np.testing.assert_allclose(final, _flat(o), rtol=1e-6, atol=1e-6)
+                if not flatten:
+                    np.testing.assert_array_equal(info["final_obs"]["action_mask"][i], o["action_mask"])
+                o, _ = singles[i].reset(options={"index": int(info["next_index"][i])})
+            sobs[i] = o
+    assert episodes == 3 * n
+
+
+def test_the_vector_door_refuses_bad_actions(zug_set):
+    from wta_jax.gym import make_vec_env
+
+    venv = make_vec_env(zug_set, 2)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros(2, int))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="one per environment"):
+        venv.step(np.array([0, venv.single_action_space.n]))
+    with pytest.raises(ValueError, match="num_envs"):
+        make_vec_env(zug_set, 0)
+
+
+def test_the_sb3_door_gives_masks_and_terminal_observations(zug_set):
+    """make_sb3_vec_env (where stable-baselines3 is installed; it is not a dependency): the VecEnv interface
+    MaskablePPO uses -- masks through env_method, autoreset with the terminal observation in infos."""
+    pytest.importorskip("stable_baselines3")
+    from wta_jax.gym import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(zug_set, 2)
+    venv.seed(3)
+    obs = venv.reset()
+    assert obs.shape == (2,) + venv.observation_space.shape
+    rng = np.random.default_rng(0)
+    finished = 0
+    for _ in range(2 * zug_set["unit_type"].shape[1]):
+        masks = np.stack(venv.env_method("action_masks"))
+        assert masks.shape == (2, venv.action_space.n) and masks.any(axis=1).all()
+        venv.step_async(np.array([rng.choice(np.flatnonzero(m)) for m in masks]))
+        obs, reward, done, infos = venv.step_wait()
+        for i in np.flatnonzero(done):
+            finished += 1
+            assert infos[i]["terminal_observation"].shape == venv.observation_space.shape
+            assert np.isfinite(infos[i]["J"])
+    assert finished == 4

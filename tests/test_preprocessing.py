@@ -425,3 +425,24 @@ def test_prep_and_render_cli_on_a_second_map(tmp_path):
     png = tmp_path / "a.png"
     assert wta_main(["render", "--set", str(out), "--index", "1", "--out", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_all_pairs_paths_are_cached_exactly_and_a_damaged_cache_is_rebuilt(params, tmp_path):
+    """The second load of a map reads its all-pairs shortest paths from the cache: the same float64 distances
+    and predecessors, so the sets drawn are the same bytes; a damaged cache file is computed again."""
+    from wta_jax.preprocessing.scenarios import generate_set, load_map
+
+    first = load_map(ZUG, params, cache_dir=str(tmp_path))
+    again = load_map(ZUG, params, cache_dir=str(tmp_path))
+    assert "all_pairs" in first.graph.seconds and "all_pairs_loaded" in again.graph.seconds
+    np.testing.assert_array_equal(np.asarray(again.graph.dist), first.graph.dist)
+    np.testing.assert_array_equal(np.asarray(again.graph.pred), first.graph.pred)
+    a = generate_set(first, "s1", 2, 5, params, units=3, targets=2, paths=4, progress=False)
+    b = generate_set(again, "s1", 2, 5, params, units=3, targets=2, paths=4, progress=False)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    dist_file = next(f for f in os.listdir(tmp_path) if f.endswith(".dist.npy"))
+    (tmp_path / dist_file).write_bytes(b"\x93NUMPY damaged")
+    rebuilt = load_map(ZUG, params, cache_dir=str(tmp_path))
+    assert "all_pairs" in rebuilt.graph.seconds
+    np.testing.assert_array_equal(rebuilt.graph.dist, first.graph.dist)
