@@ -491,3 +491,20 @@ def test_train_command_rejects_options_of_other_algorithms(tmp_path, capsys):
     assert "--seq-len" in capsys.readouterr().err
     assert main(["train", "--algo", "gsppo", "--n-step", "2", "--set", "x.npz", "--out", str(tmp_path)]) == 2
     assert "--n-step" in capsys.readouterr().err
+
+
+def test_print_config_gives_each_algorithms_resolved_defaults(capsys):
+    """``wta train --algo A --print-config``: the config a run would record in config.json, and nothing made."""
+    import dataclasses
+    import json
+
+    from wta_jax.cli import main
+
+    for algo in ("gsppo", "ppo", "rainbow", "sac", "crossq"):
+        assert main(["train", "--algo", algo, "--print-config", "--lr", "0.002"] if algo in ("rainbow", "sac",
+                    "crossq") else ["train", "--algo", algo, "--print-config"]) == 0
+        printed = json.loads(capsys.readouterr().out)
+        expected = dataclasses.asdict(config_class(algo)(algo=algo))
+        if algo in ("rainbow", "sac", "crossq"):
+            expected["lr"] = 0.002
+        assert printed == json.loads(json.dumps(expected))

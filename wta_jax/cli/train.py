@@ -38,6 +38,8 @@ class Config:
                                "temperature on 64 validation scenarios drawn like the first "
                                "family's set (seed --set-seed + 100003) and store it in params.msgpack "
                                "(wta calibrate does it for any set)")
+    print_config: bool = _f(False, "print the algorithm's resolved training config as JSON (the form of "
+                                   "config.json's train_config) and stop, before any set is made or loaded")
     optima: str = _f("auto", "exact optima of the training scenarios, for the normalised_reward column of "
                              "metrics.csv: auto (solved once where the exact solver handles the set, cached "
                              "beside it as <set>.optima.npz), off (the column holds NaN)", ["auto", "off"])
@@ -55,6 +57,11 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     if foreign:
         raise ValueError(f"--algo {algo} has no option {', '.join('--' + n.replace('_', '-') for n in foreign)}")
     train_cfg = config_from_args(cls, args)
+    if cfg.print_config:
+        import json
+
+        print(json.dumps(dataclasses.asdict(train_cfg), indent=2))
+        return 0
     set_paths, record = list(cfg.set), {}
     validation = None
     if not set_paths:  # drawn before JAX's runtime starts: the workers are forked
