@@ -28,7 +28,7 @@ not depend on them):
 
 * ``unit [U]`` -- the current unit: type one-hot (4), firepower ``Z_i / mean Z``, priority ``Im / 6``,
   defence ``Df / 4``, day flag, share of the episode done, unassigned firepower (this unit and later ones)
-  over ``S0``, remaining coverage need over ``S0``.
+  over ``S0``, remaining coverage need over ``S0``, and whether it is a real unit (not padding): 12.
 * ``targets [K, T]`` -- each target's group so far: ``Zs / mean Zs``, raw firepower / ``Zs``, effective
   firepower / ``(z_min Zs)``, remaining need / ``Zs``, headroom ``(z_max Zs - raw) / Zs``, counts of units,
   hq, zh and bz (/ 4), group time, threat and dynamic impact (each times ``K`` over its normaliser), max web,
@@ -37,7 +37,8 @@ not depend on them):
 * ``options [K, L, O]`` -- each (target, path) of the current unit: the change of the cost if taken, and its
   four weighted parts and the change of the violation, then ``c``, ``m``, ``de`` (times ``K`` over their
   normalisers), ``web``, ``Pdes``, ``Ele``, ``dis / Lref``, ``cong``, ``exposed / l0``, ``danger``, whether the
-  target would then be covered, the path's rank ``k / L``, and the action mask.
+  target would then be covered, the path's rank ``k / L``, the action mask, the target mask, whether the
+  target's group is still empty, and ``Zs / mean Zs``: 22 (0 where the action is masked).
 * ``later [N, K, F]`` -- what is still to come, per (unit, target): 1 where the unit is assigned after the
   current one and has an allowed path to the target (every feature is 0 elsewhere), its firepower
   ``Z / mean Z``, type one-hot (4), and over its allowed paths to the target the least ``c``, ``m``, ``de``

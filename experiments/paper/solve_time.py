@@ -128,7 +128,8 @@ def markdown(doc: dict) -> str:
     lines = ["### Table 4: solve time against paths per pair", "",
              f"s1 sizes (7 v 4), {doc['repeats']} scenarios per path count, one scenario per call, mean +- std of "
              f"the wall time after a compiling first call (in brackets: that first call, s). Policy: "
-             f"{doc['policy']}. `python -m experiments timing --budget {doc['budget']}`; {doc['cores']} cores.", "",
+             f"{doc['policy']}. `python -m experiments timing --budget {doc['budget']}"
+             f"{'' if doc['policy'] == 'shipped' else ' --params ' + doc['policy']}`; {doc['cores']} cores.", "",
              head, "| " + " | ".join(["---"] * (len(names) + 3)) + " |"]
     lines += _rows(doc, lambda m: f"{suite.pm(m['wall_s'], 1e3)} ({m['first_call_s']:.1f})", PAPER_SECONDS, "",
                    lambda row: [f"{row['preprocessing_s']:.2f}"])

@@ -261,7 +261,8 @@ def compare(families: list[str], tags: list[str]) -> str:
     import numpy as np
 
     lines = ["# Anytime planning: policies side by side", "",
-             f"`python -m experiments anytime --compare {' '.join(tags)}`: the policy rows of each policy's "
+             f"`python -m experiments anytime --families {' '.join(families)} --compare {' '.join(tags)}`: the "
+             f"policy rows of each policy's "
              "`--tag` run (`anytime_<family>_<tag>.json`), time per scenario of a batched call after compilation "
              "(this 2-core CPU) / feasible share / mean gap over feasible plans. s4, s5: against the best plan "
              "any method of any of these runs found.", ""]
