@@ -1,6 +1,6 @@
 """Damaged and hostile input: every file the tool reads is refused with a message naming the file and the
-problem (exit status 2 at the command line, nothing written), or read into a valid result; training stops on
-non-finite values and resumes from the last readable checkpoint.
+problem (exit status 2 at the command line, nothing written), or read into a valid result (training's own
+guards, non-finite values and damaged checkpoints, are tested in ``test_train.py`` beside its other runs).
 
 The property tests (hypothesis, derandomised so the suite is deterministic) mutate valid sets, plans, forces
 and GeoJSON maps: keys dropped, retyped or reshaped, NaN and negative values injected, bytes truncated or
@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import sys
 
 import numpy as np
 import pytest
@@ -368,52 +367,6 @@ def test_options_out_of_range_are_refused_before_any_work(tmp_path, capsys):
         assert wta_main([*args, "--out", str(out)]) == 2, args
         assert pattern in capsys.readouterr().err, args
     assert not out.exists()
-
-
-# --------------------------------------------------------------------------------------------- training
-@pytest.mark.slow
-def test_training_stops_on_non_finite_values_and_keeps_nothing_of_them(zug_env, tmp_path):
-    import jax
-
-    from tiny import CHUNK, SHARED
-    from wta_jax.agents.gsppo import make_parts
-    from wta_jax.training.driver import TrainingDiverged, train_run
-
-    p, data = zug_env
-    init, _ = make_parts(SHARED, p)
-    fresh = init(jax.random.PRNGKey(0), data).params
-    poisoned = jax.tree_util.tree_map(lambda x: x * np.nan, fresh)
-    out = tmp_path / "run"
-    with pytest.raises(TrainingDiverged, match=r"(loss is nan at update \d+ of seed 0|seed 0 are non-finite)"):
-        train_run(SHARED, p, data, str(out), chunk=CHUNK, init_params=poisoned, stream=open(os.devnull, "w"))
-    assert not (out / "params.msgpack").exists() and not (out / "ckpt").exists()
-    assert "non-finite" in json.loads((out / "config.json").read_text())["stopped"]
-
-
-@pytest.mark.slow
-def test_resume_falls_back_from_a_damaged_checkpoint(zug_env, tmp_path, capsys):
-    import chex
-
-    from tiny import CHUNK, SEEDS, SHARED
-    from wta_jax.policy import load_policy
-    from wta_jax.training.driver import train_run
-
-    p, data = zug_env
-    run = dict(seeds=SEEDS, chunk=CHUNK, stream=sys.stderr)
-    a, b = tmp_path / "a", tmp_path / "b"
-    train_run(SHARED, p, data, str(a), **run)
-    train_run(SHARED, p, data, str(b), **run)
-    last = b / "ckpt" / str(SHARED.updates)
-    for folder, _, files in os.walk(last):  # the newest checkpoint damaged on disk
-        for name in files:
-            with open(os.path.join(folder, name), "wb") as fh:
-                fh.write(b"\0garbage")
-    capsys.readouterr()
-    train_run(SHARED, p, data, str(b), resume=True, **run)
-    err = capsys.readouterr().err
-    assert f"update {SHARED.updates}" in err and f"going on from the one at update {SHARED.updates - CHUNK}" in err
-    chex.assert_trees_all_equal(load_policy(str(a / "params.msgpack")).params,
-                                load_policy(str(b / "params.msgpack")).params)
 
 
 def test_size_limits_come_before_loading_the_map(tmp_path, capsys):

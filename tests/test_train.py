@@ -448,3 +448,41 @@ def test_env_steps_resolve_to_equal_steps_where_a_chunk_length_allows():
     cfg = RainbowConfig(updates=40)
     assert resolve_updates(cfg, 7, 10) == (cfg, 10)  # no env_steps: the updates as given
 
+
+@pytest.mark.slow
+def test_training_stops_on_non_finite_values_and_keeps_nothing_of_them(small, tmp_path):
+    import jax
+
+    from wta_jax.agents.gsppo import make_parts
+    from wta_jax.training.driver import TrainingDiverged
+
+    p, data = small
+    init, _ = make_parts(SHARED, p)
+    fresh = init(jax.random.PRNGKey(0), data).params
+    poisoned = jax.tree_util.tree_map(lambda x: x * np.nan, fresh)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingDiverged, match=r"(loss is nan at update \d+ of seed \d|seed \d are non-finite)"):
+        train_run(SHARED, p, data, str(out), seeds=SEEDS, chunk=CHUNK, init_params=poisoned,
+                  stream=open(os.devnull, "w"))  # the program of this file's other SHARED runs
+    assert not (out / "params.msgpack").exists() and not (out / "ckpt").exists()
+    assert "non-finite" in json.loads((out / "config.json").read_text())["stopped"]
+
+
+@pytest.mark.slow
+def test_resume_falls_back_from_a_damaged_checkpoint(small, tmp_path, capsys):
+    p, data = small
+    run = dict(seeds=SEEDS, chunk=CHUNK, stream=sys.stderr)
+    a, b = tmp_path / "a", tmp_path / "b"
+    train_run(SHARED, p, data, str(a), **run)
+    train_run(SHARED, p, data, str(b), **run)
+    last = b / "ckpt" / str(SHARED.updates)
+    for folder, _, files in os.walk(last):  # the newest checkpoint damaged on disk
+        for name in files:
+            with open(os.path.join(folder, name), "wb") as fh:
+                fh.write(b"\0garbage")
+    capsys.readouterr()
+    train_run(SHARED, p, data, str(b), resume=True, **run)
+    err = capsys.readouterr().err
+    assert f"update {SHARED.updates}" in err and f"going on from the one at update {SHARED.updates - CHUNK}" in err
+    chex.assert_trees_all_equal(load_policy(str(a / "params.msgpack")).params,
+                                load_policy(str(b / "params.msgpack")).params)
