@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
-from typing import Any
 
 import chex
 import jax
@@ -25,6 +24,7 @@ from wta_jax.agents.networks import NEG_INF
 from wta_jax.params import Params
 from wta_jax.compile_cache import note_compiled
 from wta_jax.rounds import first_round_cost, while_time_left
+from wta_jax.agents.base import CommonConfig
 from wta_jax.policy import Policy
 
 PLAN_BATCH = 512  # rollouts per compiled planning call (see plan_set)
