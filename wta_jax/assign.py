@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 
 from wta_jax.config import _f
+from wta_jax.solvers.exact import MAX_UNITS
 
 METHODS = ("auto", "exact", "policy", "local")
-AUTO_EXACT_UNITS = 12  # the exact solver's own limit (wta_jax.solvers.exact.MAX_UNITS)
+AUTO_EXACT_UNITS = MAX_UNITS  # auto takes the exact solver wherever it runs
 AUTO_SECONDS = 5.0  # auto's default search time above it
 OUTPUTS = ("plan.json", "plan.geojson", "plan.png", "plan.md", "scenario.npz")
 
