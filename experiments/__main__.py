@@ -28,6 +28,8 @@ STUDIES = {
     "tune-baselines": ("experiments.studies.tune_baselines", (), "the baselines' hyperparameter grids, on a "
                                                                  "validation set"),
     "anytime": ("experiments.studies.anytime", (), "mean gap against time per scenario, every planner, s1-s5"),
+    "certify": ("experiments.studies.certify", (), "s4 / s5 plans with proven bounds: share optimal, certified "
+                                                   "gaps"),
     "imitation": ("experiments.studies.imitation", (), "cloning exact plans, and DAgger (how the shipped policy "
                                                        "was made)"),
     "policy-sizes": ("experiments.studies.policy_sizes", (), "policies side by side on every size and map"),

@@ -152,6 +152,25 @@ def test_assign_with_the_shipped_policy_from_another_folder(assigned, tmp_path, 
     assert json.loads((tmp_path / "plans.json").read_text())[0]["target"]
 
 
+def test_assign_certifies_the_policys_plan_and_highs_alone_proves_the_optimum(assigned, tmp_path, capsys):
+    """--certify-seconds runs the certifying solver from the policy's plan: the plan is never worse and its
+    words give the proven gap; --method highs alone reaches the exact solver's optimum, proven."""
+    exact = json.loads((assigned / "plan.json").read_text())["figures"]["J"]
+    out = tmp_path / "p"
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "policy", "--samples", "0",
+                     "--certify-seconds", "5"]) == 0
+    rec = json.loads((out / "plan.json").read_text())
+    assert rec["figures"]["feasible"] and rec["bound"] <= exact <= rec["figures"]["J"] + 1e-6
+    gap = rec["figures"]["J"] / rec["bound"] - 1
+    words = "optimal (proven)" if gap <= 1e-5 else f"within {gap:.2%} of optimal (proven)"
+    assert rec["optimality"] == words and words[1:] in (out / "plan.md").read_text()
+    assert f"plan: {words}" in capsys.readouterr().out
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "highs", "--time-limit", "10"]) == 0
+    rec = json.loads((out / "plan.json").read_text())
+    assert rec["method"] == "highs" and rec["optimality"] == "optimal (proven)"
+    assert rec["figures"]["J"] == pytest.approx(exact, rel=1e-6)
+
+
 def test_assign_with_a_q_network_turns_its_samples_into_unit_orders(assigned, tmp_path, capsys):
     """A Rainbow export has no policy to sample from: the default 63 samples become 63 more unit orders, said so,
     and the plan is feasible and no better than the optimum."""

@@ -7,8 +7,10 @@
 
 ``auto`` takes the exact solver wherever it is affordable (every force of up to :data:`AUTO_EXACT_UNITS` units,
 a few seconds at most), so its plan is the proven optimum there; above that, the policy, polished by iterated
-descent until :data:`AUTO_SECONDS` (or ``--time-limit``). ``plan.md`` and the last line say which:
-"optimal (proven)" or "best found in S s". Every output is written into a staging folder first and moved into
+descent until :data:`AUTO_SECONDS` (or ``--time-limit``), then the certifying solver (``highs``) from that plan
+for :data:`AUTO_CERTIFY_SECONDS` (``--certify-seconds``), which may improve the plan and proves a bound on the
+optimum. ``plan.md`` and the last line say which: "optimal (proven)", "within X % of optimal (proven)" or
+"best found in S s". Every output is written into a staging folder first and moved into
 the output folder only once all of them exist, so an error leaves nothing behind, and a finished run replaces
 each file atomically.
 
@@ -32,9 +34,10 @@ import numpy as np
 from wta_jax.config import _f
 from wta_jax.solvers.exact import MAX_UNITS
 
-METHODS = ("auto", "exact", "policy", "local")
+METHODS = ("auto", "exact", "highs", "policy", "local")
 AUTO_EXACT_UNITS = MAX_UNITS  # auto takes the exact solver wherever it runs
 AUTO_SECONDS = 5.0  # auto's default search time above it
+AUTO_CERTIFY_SECONDS = 25.0  # auto, above it: then the certifying solver for this long
 OUTPUTS = ("plan.json", "plan.geojson", "plan.png", "plan.md", "scenario.npz")
 
 
@@ -44,7 +47,12 @@ class AssignConfig:
     map: str | None = _f(None, "map: .shp, .geojson or a raster image; default the bundled Helsinki map")
     out: str = _f("plan", "output folder (made if missing; its plan files are replaced)")
     method: str = _f("auto", "auto: the exact solver up to 12 units (the proven optimum), else the policy, "
-                             "polished until --time-limit (default 5 s)", list(METHODS))
+                             "polished until --time-limit (default 5 s), then highs from its plan for "
+                             "--certify-seconds; highs: the certifying solver alone (--time-limit, default 30 s)",
+                     list(METHODS))
+    certify_seconds: float | None = _f(None, "auto above 12 units, policy: seconds of the certifying solver from the "
+                                             "policy's plan (a proven bound on the optimum; it may improve the "
+                                             "plan); default 25 s for auto, 0 (none) for policy", low=0)
     time_limit: float | None = _f(None, "seconds for the search: local search's budget; with the policy, the "
                                         "time after its own plans goes to iterated descent from its best plan", above=0)
     policy: str | None = _f(None, "exported policy parameters (default: the shipped policy)")
@@ -77,8 +85,41 @@ def _params(doc_params: dict, cli_params: list[str]):
     return params_from_args(argparse.Namespace(param=cli_params), base)
 
 
-def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarray, np.ndarray, str, str]:
-    """``(target [1, N], path [1, N], method, what it did)``."""
+def _solve(cfg: AssignConfig, params, env_data, n_units: int
+           ) -> tuple[np.ndarray, np.ndarray, str, str, float | None]:
+    """``(target [1, N], path [1, N], method, what it did, proven lower bound on J* or None)``."""
+    target, path, method, detail, bound = _plan(cfg, params, env_data, n_units)
+    seconds = cfg.certify_seconds
+    if seconds is None:
+        seconds = AUTO_CERTIFY_SECONDS if cfg.method == "auto" and method == "policy" else 0.0
+    if method != "policy" or seconds <= 0:
+        return target, path, method, detail, bound
+    from wta_jax.solvers import _numpy_scenario
+    from wta_jax.solvers.certify import certify
+
+    _say(f"certifying with highs from that plan for up to {seconds:g} s")
+    c = certify(_numpy_scenario(env_data, 0), params, seconds, [(target[0], path[0])])
+    if c.found and _cost(params, env_data, c.target, c.path) < _cost(params, env_data, target[0], path[0]):
+        target, path = c.target[None], c.path[None]
+        detail += f"; then highs improved it ({c.seconds:.1f} s)"
+    else:
+        detail += f"; then highs ({c.seconds:.1f} s)"
+    return target, path, method, detail, c.bound
+
+
+def _cost(params, env_data, target: np.ndarray, path: np.ndarray) -> float:
+    """``J`` of one plan of the one-scenario ``env_data`` (``inf`` where infeasible)."""
+    import jax.numpy as jnp
+
+    from wta_jax.model import cost_set
+
+    f = cost_set(env_data.scen, env_data.der, params, jnp.asarray(target)[None], jnp.asarray(path)[None])
+    return float(f.J[0]) if bool(f.feasible[0]) else np.inf
+
+
+def _plan(cfg: AssignConfig, params, env_data, n_units: int
+          ) -> tuple[np.ndarray, np.ndarray, str, str, float | None]:
+    """``(target [1, N], path [1, N], method, what it did, bound)`` of the method asked for (``bound``: highs')."""
     import jax
 
     from wta_jax.solvers import solve
@@ -95,15 +136,19 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
             _say("note: --time-limit does not bound the exact solver (it always runs to the optimum)")
         res = solve("exact", params, env_data)
         if res.found[0]:
-            return res.target, res.path, "exact", f"the optimum, {res.seconds_per_scenario:.2f} s"
+            return res.target, res.path, "exact", f"the optimum, {res.seconds_per_scenario:.2f} s", None
         _say("warning: no feasible plan exists for these forces (the exact solver proved it); writing local "
              "search's least-cost plan, which is infeasible")
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=cfg.time_limit)
-        return res.target, res.path, "local", "no feasible plan exists (exact); local search's least J"
+        return res.target, res.path, "local", "no feasible plan exists (exact); local search's least J", None
+    if method == "highs":
+        res = solve("highs", params, env_data, time_limit=time_limit)
+        return (res.target, res.path, "highs", f"column generation and branch and bound, "
+                f"{res.seconds_per_scenario:.1f} s", float(res.bound[0]))
     if method == "local":
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=time_limit, wall_clock=True)
         budget = "" if time_limit is None else f" within {time_limit:g} s"
-        return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s"
+        return res.target, res.path, "local", f"local search{budget}, {res.seconds_per_scenario:.2f} s", None
     # The policy: its guarded greedy plan (the floor: a plan exists however short the time), then sampled
     # rollouts (and other unit orders), then iterated descent from the best plan, each only where it is expected
     # to end within the time limit (wall clock, compilation included).
@@ -151,7 +196,7 @@ def _solve(cfg: AssignConfig, params, env_data, n_units: int) -> tuple[np.ndarra
         _say(f"note: planning took {time.perf_counter() - t0:.1f} s against --time-limit {time_limit:g}: the "
              f"guarded greedy plan alone took {g:.1f} s (compiling; compiled programs are cached, so later runs "
              f"of these sizes are faster)")
-    return np.asarray(target), np.asarray(path), "policy", detail
+    return np.asarray(target), np.asarray(path), "policy", detail, None
 
 
 def _publish(staging: str, out: str, names: list[str]) -> None:
@@ -248,16 +293,23 @@ def _plan_into(cfg: AssignConfig, folder: str, set_path: str, n_units: int, prep
     p = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), p)
     t0 = time.perf_counter()
-    target, path, method, detail = _solve(cfg, p, env_data, n_units)
+    target, path, method, detail, bound = _solve(cfg, p, env_data, n_units)
     solve_s = time.perf_counter() - t0
+    J = _cost(p, env_data, target[0], path[0])
     if method == "exact":
         optimality = "optimal (proven)"
-    elif detail.startswith("no feasible plan exists"):
+    elif detail.startswith("no feasible plan exists") or bound == np.inf:
         optimality = "no feasible plan exists (proven); the least-cost plan found"
+    elif bound is not None and np.isfinite(J) and bound > 0:
+        from wta_jax.solvers.mip import OPTIMAL_GAP
+
+        gap = J / bound - 1.0
+        optimality = "optimal (proven)" if gap <= OPTIMAL_GAP else f"within {gap:.2%} of optimal (proven)"
     else:
         optimality = f"best found in {solve_s:.1f} s (not proven optimal)"
     record = plan_record(data, 0, target[0], path[0], extra={
         "method": method, "method_requested": cfg.method, "method_detail": detail, "optimality": optimality,
+        "bound": None if bound is None or not np.isfinite(bound) else bound,
         "seconds": {"preprocessing": prep_s, "solve": solve_s}, "forces": os.path.abspath(cfg.forces),
         "map": str(np.asarray(data["map_source"])), "scenario": "scenario.npz"})
     atomic_write_text(os.path.join(folder, "plan.json"), json.dumps(record, indent=1) + "\n")

@@ -1,4 +1,7 @@
-"""``wta solve``: plans of a scenario set by a solver (exact, ga, greedy, ils, local, random)."""
+"""``wta solve``: plans of a scenario set by a solver (exact, ga, greedy, highs, ils, local, random).
+
+``highs`` writes each plan with ``J``, ``bound`` (a proven lower bound on the scenario's optimum ``J*``),
+``gap`` (``J / bound - 1``, the certified gap) and ``optimal`` (true where the gap is within 1e-5)."""
 from __future__ import annotations
 
 import argparse
@@ -13,13 +16,17 @@ PARAMS = False  # whether it takes --param NAME=VALUE (model constants)
 @dataclasses.dataclass(frozen=True)
 class Config:
     set: str = _f("scenarios.npz", "scenario set (.npz)")
-    method: str = _f("local", "solver", ["exact", "ga", "greedy", "ils", "local", "random"])
+    method: str = _f("local", "solver (highs: any size, each plan with a proven bound on the optimum)",
+                     ["exact", "ga", "greedy", "highs", "ils", "local", "random"])
     out: str = _f("plans.json", "output plan file (JSON)")
     seed: int = _f(0, "random seed (ga, local, random)")
     seconds_per_scenario: float | None = _f(
         None, "seconds per scenario of wall time for the heuristics, compilation included (local, ils, ga run in "
               "rounds while one fits; the first round's compile cannot be interrupted, so a limit shorter than it "
-              "keeps the greedy start plan)", above=0, aliases=("--time-limit",))
+              "keeps the greedy start plan); highs: seconds per scenario (default 30)", above=0,
+        aliases=("--time-limit",))
+    start: str | None = _f(None, "highs: plans to start from (a plan file for this set, e.g. wta plan's): the bound "
+                                 "then certifies them, and the plans written are never worse")
     samples: int = _f(1, "random: best of this many rollouts", low=1)
     chains: int = _f(32, "local, ils: parallel annealing / iterated-descent chains", low=1)
     steps: int = _f(2000, "local: annealing steps per round", low=1)
@@ -50,14 +57,29 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
                   file=sys.stderr)
     params = set_params(data)
     env_data = make_env_data(scenarios_from_set(data), params)
+    starts = None
+    if cfg.start is not None:
+        if cfg.method != "highs":
+            raise SystemExit("error: --start is for --method highs")
+        from wta_jax.io import load_plans, plans_to_arrays
+
+        starts = plans_to_arrays(load_plans(cfg.start), data)
     res = solve(cfg.method, params, env_data, seed=cfg.seed, time_limit=cfg.seconds_per_scenario, samples=cfg.samples,
                 chains=cfg.chains, steps=cfg.steps, population=cfg.population, generations=cfg.generations,
-                kicks=cfg.kicks, progress=f"solve {cfg.method}", wall_clock=True)
-    write_plans(cfg.out, arrays_to_plans(res.target, res.path))
+                kicks=cfg.kicks, progress=f"solve {cfg.method}", wall_clock=True, starts=starts)
+    plans = arrays_to_plans(res.target, res.path)
+    if res.bound is not None:
+        _certified(plans, res, params, env_data)
+    write_plans(cfg.out, plans)
     s = len(res.found)
     missing = np.flatnonzero(~res.found)
     print(f"{cfg.method}: {s} scenarios, {res.seconds_per_scenario * 1000:.1f} ms per scenario (compile included), "
           f"feasible {res.found.mean():.1%}; wrote {cfg.out}")
+    if res.bound is not None:
+        proven = sum(pl["optimal"] for pl in plans)
+        gaps = [pl["gap"] for pl in plans if pl["gap"] is not None]
+        mean = f"{np.mean(gaps):.3%}" if gaps else "-"
+        print(f"highs: proven optimal {proven} of {s}; mean certified gap {mean} (J / bound - 1, feasible plans)")
     if missing.size:
         listed = f"{missing[:20].tolist()}{' ...' if missing.size > 20 else ''}"
         if cfg.method == "exact":
@@ -65,3 +87,20 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         else:
             print(f"no feasible plan found for scenarios {listed}", file=sys.stderr)
     return 0
+
+
+def _certified(plans: list, res, params, env_data) -> None:
+    """Add ``J``, ``bound``, ``gap`` and ``optimal`` to each plan (``bound`` null where none was proven,
+    ``gap`` null for an infeasible plan)."""
+    import math
+
+    import jax.numpy as jnp
+
+    from wta_jax.model import cost_set
+    from wta_jax.solvers.mip import OPTIMAL_GAP
+
+    fig = cost_set(env_data.scen, env_data.der, params, jnp.asarray(res.target), jnp.asarray(res.path))
+    for pl, J, feasible, b in zip(plans, fig.J.tolist(), fig.feasible.tolist(), res.bound.tolist()):
+        gap = J / b - 1.0 if feasible and math.isfinite(b) and b > 0 else None
+        pl.update(J=J, bound=b if math.isfinite(b) else None, gap=gap,
+                  optimal=gap is not None and gap <= OPTIMAL_GAP)

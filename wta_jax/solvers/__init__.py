@@ -1,7 +1,10 @@
-"""Solvers: ``exact``, ``ga``, ``greedy``, ``ils``, ``local``, ``random``. One entry point, :func:`solve`.
+"""Solvers: ``exact``, ``ga``, ``greedy``, ``highs``, ``ils``, ``local``, ``random``. One entry point,
+:func:`solve`.
 
 Every solver returns one plan per scenario (``target [S, N]``, ``path [S, N]``); the heuristics return a
-feasible plan whenever they find one, ``exact`` returns the optimum or marks the scenario as having none.
+feasible plan whenever they find one, ``exact`` returns the optimum or marks the scenario as having none, and
+``highs`` (:mod:`wta_jax.solvers.certify`, any size) returns its best plan with a proven lower bound on the
+optimum.
 """
 from __future__ import annotations
 
@@ -22,7 +25,8 @@ from wta_jax.compile_cache import note_compiled
 from wta_jax.rounds import first_round_cost, while_time_left
 from wta_jax.solvers.exact import MAX_UNITS, TooLargeError, solve_exact
 
-METHODS = ("exact", "ga", "greedy", "ils", "local", "random")
+METHODS = ("exact", "ga", "greedy", "highs", "ils", "local", "random")
+CERTIFY_SECONDS = 30.0  # highs: the default time per scenario
 
 
 @dataclasses.dataclass
@@ -32,6 +36,7 @@ class SolveResult:
     found: np.ndarray  # [S] bool: exact found a feasible plan / heuristic plan is feasible
     seconds_per_scenario: float
     optimum: np.ndarray | None = None  # [S] J* from exact (inf where none)
+    bound: np.ndarray | None = None  # [S] highs: proven lower bound on J* (inf: proven to have no feasible plan)
 
 
 def _numpy_scenario(data: EnvData, s: int) -> dict:
@@ -44,7 +49,7 @@ def _numpy_scenario(data: EnvData, s: int) -> dict:
 def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: float | None = None,
           samples: int = 1, chains: int = 32, steps: int = 2000, population: int = 128,
           generations: int = 200, batch: int = 256, progress: str | None = None, kicks: int = 32,
-          wall_clock: bool = False) -> SolveResult:
+          wall_clock: bool = False, starts: tuple[np.ndarray, np.ndarray] | None = None) -> SolveResult:
     """Solve every scenario of ``data`` with ``method``.
 
     The heuristics start from the myopic greedy plan (repaired): ``local`` anneals (``chains`` x ``steps``, then
@@ -86,6 +91,8 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
             if bar is not None:
                 bar.update()
         return SolveResult(target, path, found, (time.perf_counter() - t0) / s_count, opt)
+    if method == "highs":
+        return _certify_set(p, data, time_limit or CERTIFY_SECONDS, starts, bar, t0)
     from wta_jax.solvers.ga import ga_set
     from wta_jax.solvers.search import greedy_set, iterated_set, local_set, random_set
 
@@ -132,6 +139,27 @@ def solve(method: str, p: Params, data: EnvData, seed: int = 0, time_limit: floa
     target, path = np.concatenate(ts), np.concatenate(qs)
     fig = cost_set(data.scen, data.der, p, jnp.asarray(target), jnp.asarray(path))
     return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count)
+
+
+def _certify_set(p: Params, data: EnvData, seconds: float, starts, bar, t0: float) -> SolveResult:
+    from wta_jax.solvers.certify import certify
+    from wta_jax.solvers.search import greedy_set
+
+    s_count = data.num_scenarios
+    gt, gq = (np.asarray(a) for a in greedy_set(p, data, jnp.arange(s_count), True))
+    target = np.full(gt.shape, -1, np.int32)
+    path = np.zeros(gt.shape, np.int32)
+    bound = np.full(s_count, -np.inf)
+    for s in range(s_count):
+        plans = ([(np.asarray(starts[0][s]), np.asarray(starts[1][s]))] if starts is not None else []) + [(gt[s], gq[s])]
+        c = certify(_numpy_scenario(data, s), p, seconds, plans)
+        target[s], path[s], bound[s] = c.target, c.path, c.bound
+        if not c.found and starts is not None:  # keep the caller's plan rather than none
+            target[s], path[s] = plans[0]
+        if bar is not None:
+            bar.update()
+    fig = cost_set(data.scen, data.der, p, jnp.asarray(target), jnp.asarray(path))
+    return SolveResult(target, path, np.asarray(fig.feasible), (time.perf_counter() - t0) / s_count, bound=bound)
 
 
 def _cache_path(set_path: str) -> str:
