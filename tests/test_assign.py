@@ -158,14 +158,14 @@ def test_assign_certifies_the_policys_plan_and_highs_alone_proves_the_optimum(as
     exact = json.loads((assigned / "plan.json").read_text())["figures"]["J"]
     out = tmp_path / "p"
     assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "policy", "--samples", "0",
-                     "--certify-seconds", "5"]) == 0
+                     "--certify-seconds", "2"]) == 0
     rec = json.loads((out / "plan.json").read_text())
     assert rec["figures"]["feasible"] and rec["bound"] <= exact <= rec["figures"]["J"] + 1e-6
     gap = rec["figures"]["J"] / rec["bound"] - 1
     words = "optimal (proven)" if gap <= 1e-5 else f"within {gap:.2%} of optimal (proven)"
     assert rec["optimality"] == words and words[1:] in (out / "plan.md").read_text()
     assert f"plan: {words}" in capsys.readouterr().out
-    assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "highs", "--time-limit", "10"]) == 0
+    assert wta_main(["assign", "--forces", EXAMPLE, "--out", str(out), "--method", "highs", "--time-limit", "5"]) == 0
     rec = json.loads((out / "plan.json").read_text())
     assert rec["method"] == "highs" and rec["optimality"] == "optimal (proven)"
     assert rec["figures"]["J"] == pytest.approx(exact, rel=1e-6)
