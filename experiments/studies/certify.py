@@ -9,6 +9,7 @@ family, limit and scenario; a rerun skips the entries it has) and ``certify.md``
 
     python -m experiments certify                                  # s4: 64 scenarios, s5: 16, at 5 and 30 s
     python -m experiments certify --families s5 --count 64 --limits 120
+    python -m experiments certify --maps helsinki --families s1 s2 s3 --limits 30   # agreement with exact
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict)
     from wta_jax.env import make_env_data
     from wta_jax.io import load_set, set_params
     from wta_jax.model import cost_set, scenarios_from_set
-    from wta_jax.solvers import _numpy_scenario
+    from wta_jax.solvers import _numpy_scenario, set_optima
     from wta_jax.solvers.certify import certify
     from wta_jax.solvers.search import greedy_set
 
@@ -46,6 +47,7 @@ def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict)
     p = set_params(d)
     data = make_env_data(scenarios_from_set(d), p)
     gt, gq = (np.asarray(a) for a in greedy_set(p, data, jnp.arange(data.num_scenarios), True))
+    optima = set_optima(path) if family in ("s1", "s2", "s3") else None  # the exact solver's, to agree with
     todo = [s for s in range(count) if f"{map_name}/{family}/{limit:g}/{s}" not in doc["entries"]]
     t_start = time.perf_counter()
     for n, s in enumerate(todo):
@@ -56,7 +58,8 @@ def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict)
         doc["entries"][f"{map_name}/{family}/{limit:g}/{s}"] = {
             "J": J, "feasible": feasible, "bound": c.bound, "gap": c.gap(J) if feasible else None,
             "optimal": bool(feasible and c.optimal(J)), "seconds": c.seconds,
-            "target": c.target.tolist(), "path": c.path.tolist()}
+            "target": c.target.tolist(), "path": c.path.tolist(),
+            **({} if optima is None else {"J_exact": float(optima[s])})}
         common.write_json(OUT, doc, compact=True)
         done = time.perf_counter() - t_start
         print(f"{map_name} {family} {limit:g} s: scenario {s} ({n + 1}/{len(todo)}) gap {c.gap(J):.3%} "
@@ -136,7 +139,11 @@ def summary(doc: dict) -> list[dict]:
     rows = []
     for (m, fam, lim), es in sorted(groups.items()):
         gaps = [e["gap"] for e in es if e["gap"] is not None]
+        exact = [e for e in es if "J_exact" in e and np.isfinite(e["J_exact"])]
         rows.append({"map": m, "family": fam, "limit_s": lim, "scenarios": len(es),
+                     "agrees_with_exact": (float(np.mean([abs(e["J"] / e["J_exact"] - 1) <= 1e-6 for e in exact]))
+                                           if exact else None),
+                     "bound_below_exact": (bool(all(e["bound"] <= e["J_exact"] for e in exact)) if exact else None),
                      "proven_optimal": float(np.mean([e["optimal"] for e in es])),
                      "mean_gap": float(np.mean(gaps)) if gaps else None,
                      "max_gap": float(np.max(gaps)) if gaps else None,
@@ -150,13 +157,16 @@ def markdown(rows: list[dict], policy: dict, anytime: dict) -> str:
              "Regenerate: `python -m experiments certify` (this 2-core CPU, one solver thread, each scenario alone "
              "from the myopic greedy plan). Gap: `J / bound - 1`, with `bound` a proven lower bound on `J*`; "
              "proven optimal: gap <= 1e-5.", "",
-             "| map | family | limit (s) | scenarios | proven optimal | mean certified gap | largest gap | mean s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "| map | family | limit (s) | scenarios | proven optimal | mean certified gap | largest gap | mean s | "
+             "J = exact optimum (s1-s3) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         g = "-" if r["mean_gap"] is None else f"{r['mean_gap']:.3%}"
         mg = "-" if r["max_gap"] is None else f"{r['max_gap']:.3%}"
+        agree = "-" if r.get("agrees_with_exact") is None else (
+            f"{r['agrees_with_exact']:.0%} (bound <= J* {'always' if r['bound_below_exact'] else 'NOT always'})")
         lines.append(f"| {r['map']} | {r['family']} | {r['limit_s']:g} | {r['scenarios']} | "
-                     f"{r['proven_optimal']:.0%} | {g} | {mg} | {r['mean_seconds']:.1f} |")
+                     f"{r['proven_optimal']:.0%} | {g} | {mg} | {r['mean_seconds']:.1f} | {agree} |")
     if policy:
         lines += ["", "Shipped policy, guarded greedy (Helsinki held-out): mean gap against the certified plans "
                       "and the certified gap (against the bounds).", "",
@@ -180,7 +190,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--maps", nargs="+", default=["helsinki", "zug"], choices=sorted(common.HELD_OUT_MAPS))
     ap.add_argument("--families", nargs="+", default=["s4", "s5"])
-    ap.add_argument("--count", type=int, default=None, help="scenarios per set (default: s4 64, s5 16)")
+    ap.add_argument("--count", type=int, default=None, help="scenarios per set (default: s5 16, others 64)")
     ap.add_argument("--limits", nargs="+", type=float, default=[5.0, 30.0], help="seconds per scenario")
     ap.add_argument("--report-only", action="store_true", help="write certify.md from the entries there are")
     args = ap.parse_args(argv)
@@ -189,7 +199,7 @@ def main(argv=None) -> int:
         for limit in args.limits:
             for fam in args.families:
                 for m in args.maps:
-                    certify_set(m, fam, args.count or (64 if fam == "s4" else 16), limit, doc)
+                    certify_set(m, fam, args.count or (16 if fam == "s5" else 64), limit, doc)
     limit = 30.0
     pol = policy_gaps(doc, ("s4", "s5"), limit)
     anytime = rescore_anytime(doc, limit)
