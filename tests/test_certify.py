@@ -15,7 +15,7 @@ from wta_jax.model import cost_set, scenarios_from_set
 from wta_jax.params import Params
 from wta_jax.solvers import _numpy_scenario, solve
 from wta_jax.solvers.certify import certify
-from wta_jax.solvers.groups import group_cost, lagrangian_bound, problem
+from wta_jax.solvers.groups import group_cost, price, problem
 from wta_jax.solvers.mip import build, plan_values, satisfies, solve_mip
 
 
@@ -102,24 +102,47 @@ def test_highs_agrees_with_the_exact_solver_and_bounds_soundly(s1_real):
         assert mip.bound <= exact.optimum[s] and mip.objective == pytest.approx(exact.optimum[s], rel=1e-6)
 
 
-def test_a_coarse_pricing_grid_only_lowers_the_bound(s1_real):
-    """Rounding c and web down onto a coarse grid keeps the Lagrangian bound below the optimum; the exact grid
-    reaches it on these scenarios (the set-partitioning relaxation is tight here), and the groups of the
-    optimum cost exactly their share of J*."""
+def test_pricing_is_exact_on_the_exact_grid_and_lower_on_a_coarse_one(s1_real):
+    """Pricing against every group (every subset of units, each costed exactly): for random unit prices, the
+    exact grid's minimum is the least reduced cost of any group, a coarse grid's is never above it, and the
+    optimum's groups cost exactly their share of J*."""
+    import itertools
+
     p, env_data, exact = s1_real
-    for s in range(env_data.num_scenarios):
-        if not exact.found[s]:
-            continue
+    rng = np.random.default_rng(0)
+    for s in range(2):
         d = _numpy_scenario(env_data, s)
-        coarse = lagrangian_bound(d, p, 10.0, grids=((3, 2),))
-        fine = lagrangian_bound(d, p, 10.0, grids=((None, None),))
-        assert coarse.bound <= fine.bound + 1e-9 <= exact.optimum[s] + 1e-6
-        pr = problem(d, p, 1 << 30, 1 << 30)
-        total = 0.0
-        for td in pr.targets:
-            g, _ = group_cost(pr, td, np.flatnonzero(exact.target[s] == td.j))
-            total += g
-        assert total == pytest.approx(exact.optimum[s], rel=1e-6)
+        fine, coarse = problem(d, p, 1 << 30, 1 << 30), problem(d, p, 3, 2)
+        pi = np.zeros(fine.n)
+        pi[fine.units] = -rng.uniform(0.0, 0.05, len(fine.units))
+        for td, tc in zip(fine.targets, coarse.targets):
+            reach = np.unique(td.opt_unit)
+            every = min(group_cost(fine, td, np.asarray(g))[0] - pi[list(g)].sum()
+                        for n in range(1, len(reach) + 1) for g in itertools.combinations(reach, n))
+            assert price(fine, td, pi)[0] == pytest.approx(every, rel=1e-9, abs=1e-12)
+            assert price(coarse, tc, pi)[0] <= every + 1e-12
+        if exact.found[s]:
+            total = sum(group_cost(fine, td, np.flatnonzero(exact.target[s] == td.j))[0] for td in fine.targets)
+            assert total == pytest.approx(exact.optimum[s], rel=1e-6)
+
+
+def test_branch_and_price_closes_a_gap_the_relaxation_leaves():
+    """On tiny random scenarios where the set-partitioning relaxation is not integral, branching still ends at
+    the brute-force optimum with the tree searched to the end."""
+    from wta_jax.solvers.branch import branch_and_price
+
+    data = zh_scenarios(4, 9, count=8)
+    p = Params()
+    best, env_data = brute_force(data, p)
+    closed = 0
+    for s in range(len(best)):
+        r = branch_and_price(_numpy_scenario(env_data, s), p, 20.0)
+        if not np.isfinite(best[s]):
+            assert r is None or r.bound == np.inf
+            continue
+        assert r.closed and r.value == pytest.approx(best[s], rel=1e-6, abs=1e-7) and r.bound <= best[s] * (1 + 1e-6)
+        closed += r.nodes > 1
+    assert np.isfinite(best).sum() >= 4 and closed >= 1  # at least one scenario needed branching
 
 
 def test_a_warm_start_is_kept_and_certified(s1_real):

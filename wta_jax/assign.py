@@ -143,7 +143,7 @@ def _plan(cfg: AssignConfig, params, env_data, n_units: int
         return res.target, res.path, "local", "no feasible plan exists (exact); local search's least J", None
     if method == "highs":
         res = solve("highs", params, env_data, time_limit=time_limit)
-        return (res.target, res.path, "highs", f"column generation and branch and bound, "
+        return (res.target, res.path, "highs", f"branch and price over groups, "
                 f"{res.seconds_per_scenario:.1f} s", float(res.bound[0]))
     if method == "local":
         res = solve("local", params, env_data, seed=cfg.seed, time_limit=time_limit, wall_clock=True)

@@ -1,14 +1,15 @@
-"""A lower bound on ``J*`` from the cost's separation over targets: column generation over groups.
+"""Groups as columns: the exact cost of a group, and pricing, for the column generation over groups
+(:mod:`wta_jax.solvers.branch`).
 
 Once the groups are fixed the cost separates (docs/model.md section 4): ``J = sum_j g_j(G_j)``. So ``J*`` is the
 optimum of a set-partitioning programme over columns ``(j, G)`` (target ``j`` engaged by group ``G``, cost
 ``g_j(G)`` with the group's best paths): one column per target, each unit in at most one. Its linear relaxation
-is solved by column generation (the master in HiGHS), and every round gives a Lagrangian bound that holds
-whatever the duals: with unit prices ``pi_i <= 0``,
+is solved by column generation, and every round gives a Lagrangian bound that holds whatever the duals: with
+unit prices ``pi_i <= 0``,
 
     J* >= sum_i pi_i + sum_j min_G (g_j(G) - sum_{i in G} pi_i).
 
-The inner minimum (pricing) is exact by enumeration: for thresholds ``(tau_c, tau_w)`` on the group's largest
+The inner minimum (pricing, :func:`price`) is exact by enumeration: for thresholds ``(tau_c, tau_w)`` on the group's largest
 ``c`` and ``web``, each unit takes its cheapest path under both, and with the group's counts of each type fixed,
 ``raw_j``, the gain factor and so coverage and the remaining-firepower term are fixed too (``Z_i`` depends on
 the type only), so the best group takes the units of least ``w - pi`` of each type. Where the thresholds are
@@ -19,7 +20,6 @@ found are costed exactly (:func:`group_cost`) before they enter the master.
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 
@@ -198,120 +198,3 @@ def price(pr: Problem, td: TargetData, pi: np.ndarray, top: int = 4) -> tuple[fl
             members += list(ids[srt[:k, a, b]])
         groups.append(np.asarray(sorted(members), np.int64))
     return float(best_val), groups
-
-
-@dataclasses.dataclass
-class BoundResult:
-    """``bound``: the best Lagrangian bound (not yet lowered for floats); ``lp``: the restricted master's last LP
-    value; ``target``, ``path [N]``: the best plan of the master's columns (``None`` where none was found within
-    the time) and ``value`` its cost; ``trace``: ``(seconds, bound)`` per round."""
-
-    bound: float
-    lp: float
-    rounds: int
-    columns: int
-    seconds: float
-    trace: list
-    target: np.ndarray | None = None
-    path: np.ndarray | None = None
-    value: float = _INF
-
-
-def lagrangian_bound(d: dict, p: Params, time_limit: float = 10.0, start: tuple | None = None,
-                     grids: tuple = ((64, 16), (None, None)), top: int = 4, plan_seconds: float = 0.0
-                     ) -> BoundResult | None:
-    """The column-generation bound of one scenario, rounds run while ``time_limit`` seconds last (at least
-    one). ``grids``: the pricing grids ``(thresholds on c, on web)`` in turn (``None``: every distinct value,
-    exact), each used until its round adds no column. ``start = (target [N], path [N])``: a plan whose groups
-    seed the master. ``plan_seconds > 0``: then the master over the columns found is solved as a
-    set-partitioning programme for a plan (within that time). ``None`` where some target has no allowed path
-    (no plan is feasible)."""
-    import highspy
-
-    t0 = time.perf_counter()
-    big = 1 << 30
-    phases = [problem(d, p, gc or big, gw or big) for gc, gw in grids]
-    pr = phases[0]
-    if pr is None:
-        return None
-    k = len(pr.targets)
-    row_of_target = {td.j: r for r, td in enumerate(pr.targets)}
-    row_of_unit = {int(i): k + r for r, i in enumerate(pr.units)}
-    h = highspy.Highs()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", 1)
-    h.setOptionValue("random_seed", 0)
-    inf = highspy.kHighsInf
-    none = np.array([], np.int32), np.array([], np.int32), np.array([])
-    h.addRows(k, np.ones(k), np.ones(k), 0, *none)
-    nu = len(pr.units)
-    h.addRows(nu, np.full(nu, -inf), np.ones(nu), 0, *none)
-    for r in range(k):  # an artificial column per target keeps the master feasible; it never enters a plan
-        h.addCol(1e3, 0.0, inf, 1, np.array([r], np.int32), np.array([1.0]))
-    seen: set = set()
-    columns: list = []  # (target row, units, paths)
-
-    def add(j_row: int, units: np.ndarray) -> bool:
-        key = (j_row, tuple(int(u) for u in units))
-        if key in seen or not len(units):
-            return False
-        g, paths = group_cost(pr, pr.targets[j_row], units)
-        if not np.isfinite(g):
-            return False
-        seen.add(key)
-        rows = np.array([j_row] + [row_of_unit[int(u)] for u in units], np.int32)
-        h.addCol(g, 0.0, inf, len(rows), rows, np.ones(len(rows)))
-        columns.append((j_row, np.asarray(units), paths))
-        return True
-
-    if start is not None:
-        tgt = np.asarray(start[0])
-        for j, r in row_of_target.items():
-            add(r, np.flatnonzero(tgt == j))
-    best, rounds, trace, lp = -_INF, 0, [], _INF
-    phase = 0
-    while rounds == 0 or time.perf_counter() - t0 < time_limit:
-        h.run()
-        lp = float(h.getInfo().objective_function_value)
-        duals = np.asarray(h.getSolution().row_dual)
-        pi = np.zeros(pr.n)
-        pi[pr.units] = np.minimum(duals[k:], 0.0)
-        mu = duals[:k]
-        total, added = float(pi.sum()), 0
-        for r, td in enumerate(phases[phase].targets):
-            if rounds and time.perf_counter() - t0 > time_limit:
-                total = -_INF  # an unfinished round bounds nothing; its columns still count
-                break
-            v, groups = price(phases[phase], td, pi, top)
-            total += v
-            for g in groups:  # a column enters where its exact reduced cost is negative
-                if group_cost(pr, td, g)[0] - pi[g].sum() - mu[r] < -1e-9:
-                    added += add(r, g)
-        rounds += 1
-        best = max(best, total)
-        trace.append((time.perf_counter() - t0, best))
-        if not added and np.isfinite(total):
-            if phase + 1 == len(phases) or best >= lp - 1e-9 * max(1.0, abs(lp)):
-                break  # the last grid, or the bound has met the master's value: it is the relaxation's optimum
-            phase += 1
-    out = BoundResult(best, lp, rounds, len(columns), time.perf_counter() - t0, trace)
-    if plan_seconds > 0 and columns:
-        h.setOptionValue("time_limit", plan_seconds)
-        h.setOptionValue("mip_rel_gap", 1e-6)
-        n_art = k
-        idx = np.arange(n_art, n_art + len(columns), dtype=np.int32)
-        h.changeColsIntegrality(len(idx), idx, np.full(len(idx), highspy.HighsVarType.kInteger))
-        h.changeColsBounds(n_art, np.arange(n_art, dtype=np.int32), np.zeros(n_art), np.zeros(n_art))
-        h.run()
-        if h.getInfo().primal_solution_status == highspy.SolutionStatus.kSolutionStatusFeasible:
-            lam = np.asarray(h.getSolution().col_value)[n_art:]
-            target = np.full(pr.n, -1, np.int32)
-            path = np.zeros(pr.n, np.int32)
-            for (r, units, paths), v in zip(columns, lam):
-                if v > 0.5:
-                    target[units] = pr.targets[r].j
-                    path[units] = paths
-            out.target, out.path = target, path
-            out.value = float(h.getInfo().objective_function_value)
-        out.seconds = time.perf_counter() - t0
-    return out
