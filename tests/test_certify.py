@@ -192,3 +192,8 @@ def test_solve_cli_writes_certified_plans_and_takes_a_start(tmp_path, zug_set, c
     assert all(pl["gap"] == pytest.approx(pl["J"] / pl["bound"] - 1) for pl in plans)
     with pytest.raises(SystemExit, match="--start is for --method highs"):
         wta_main(["solve", "--set", set_path, "--method", "local", "--start", start, "--out", out])
+    policy_plans = str(tmp_path / "policy.json")
+    assert wta_main(["plan", "--set", set_path, "--certify-seconds-per-scenario", "5", "--out", policy_plans]) == 0
+    assert "highs: proven optimal 3 of 3" in capsys.readouterr().out
+    certified = json.load(open(policy_plans))
+    assert [pl["J"] for pl in certified] == pytest.approx([pl["J"] for pl in plans], rel=1e-6)  # both the optima

@@ -10,6 +10,7 @@ family, limit and scenario; a rerun skips the entries it has) and ``certify.md``
     python -m experiments certify                                  # s4: 64 scenarios, s5: 16, at 5 and 30 s
     python -m experiments certify --families s5 --count 64 --limits 120
     python -m experiments certify --maps helsinki --families s1 s2 s3 --limits 30   # agreement with exact
+    python -m experiments certify --solver mip --maps helsinki --families s4 --count 8 --limits 30  # the other encoding
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def _load() -> dict:
     return {"entries": {}}
 
 
-def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict) -> None:
+def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict, solver: str = "highs") -> None:
     import jax.numpy as jnp
     import numpy as np
 
@@ -39,7 +40,8 @@ def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict)
     from wta_jax.io import load_set, set_params
     from wta_jax.model import cost_set, scenarios_from_set
     from wta_jax.solvers import _numpy_scenario, set_optima
-    from wta_jax.solvers.certify import certify
+    from wta_jax.solvers.certify import Certificate, certify
+    from wta_jax.solvers.mip import solve_mip
     from wta_jax.solvers.search import greedy_set
 
     path = common.make_set(family, count, 999, common.SETS, common.HELD_OUT_MAPS[map_name])
@@ -48,21 +50,26 @@ def certify_set(map_name: str, family: str, count: int, limit: float, doc: dict)
     data = make_env_data(scenarios_from_set(d), p)
     gt, gq = (np.asarray(a) for a in greedy_set(p, data, jnp.arange(data.num_scenarios), True))
     optima = set_optima(path) if family in ("s1", "s2", "s3") else None  # the exact solver's, to agree with
-    todo = [s for s in range(count) if f"{map_name}/{family}/{limit:g}/{s}" not in doc["entries"]]
+    tag = "" if solver == "highs" else f"{solver}:"  # entries of the compact programme alone: "mip:<map>/..."
+    todo = [s for s in range(count) if f"{tag}{map_name}/{family}/{limit:g}/{s}" not in doc["entries"]]
     t_start = time.perf_counter()
     for n, s in enumerate(todo):
-        c = certify(_numpy_scenario(data, s), p, limit, [(gt[s], gq[s])])
+        if solver == "highs":
+            c = certify(_numpy_scenario(data, s), p, limit, [(gt[s], gq[s])])
+        else:
+            m = solve_mip(_numpy_scenario(data, s), p, limit, [(gt[s], gq[s])])
+            c = Certificate(m.target, m.path, m.found, m.objective, m.bound, m.seconds, m.nodes, [])
         fig = cost_set(data.scen, data.der, p, jnp.asarray(np.tile(c.target, (data.num_scenarios, 1))),
                        jnp.asarray(np.tile(c.path, (data.num_scenarios, 1))))
         J, feasible = float(fig.J[s]), bool(fig.feasible[s])
-        doc["entries"][f"{map_name}/{family}/{limit:g}/{s}"] = {
+        doc["entries"][f"{tag}{map_name}/{family}/{limit:g}/{s}"] = {
             "J": J, "feasible": feasible, "bound": c.bound, "gap": c.gap(J) if feasible else None,
             "optimal": bool(feasible and c.optimal(J)), "seconds": c.seconds,
             "target": c.target.tolist(), "path": c.path.tolist(),
             **({} if optima is None else {"J_exact": float(optima[s])})}
         common.write_json(OUT, doc, compact=True)
         done = time.perf_counter() - t_start
-        print(f"{map_name} {family} {limit:g} s: scenario {s} ({n + 1}/{len(todo)}) gap {c.gap(J):.3%} "
+        print(f"{tag}{map_name} {family} {limit:g} s: scenario {s} ({n + 1}/{len(todo)}) gap {c.gap(J):.3%} "
               f"{c.seconds:.1f} s; {done / (n + 1):.1f} s each, ETA {(len(todo) - n - 1) * done / (n + 1):.0f} s",
               flush=True)
 
@@ -103,25 +110,26 @@ def policy_gaps(doc: dict, families, limit: float) -> dict:
 
 
 def rescore_anytime(doc: dict, limit: float) -> dict:
-    """The anytime picture's s4 / s5 rows (Helsinki, 64 scenarios) against the certified plans and bounds."""
+    """The anytime picture's s4 / s5 rows (Helsinki, seed 999) against the certified plans and bounds, over the
+    scenarios certified at ``limit`` (the first ones of its 64)."""
     import numpy as np
 
     out = {}
     for fam in ("s4", "s5"):
         f = os.path.join(RESULTS, f"anytime_{fam}.json")
-        keys = [f"helsinki/{fam}/{limit:g}/{s}" for s in range(64)]
-        if not os.path.exists(f) or not all(k in doc["entries"] for k in keys):
+        idx = [s for s in range(64) if f"helsinki/{fam}/{limit:g}/{s}" in doc["entries"]]
+        if not os.path.exists(f) or not idx:
             continue
+        es = [doc["entries"][f"helsinki/{fam}/{limit:g}/{s}"] for s in idx]
+        best, bound = np.array([e["J"] for e in es]), np.array([e["bound"] for e in es])
         rows = json.load(open(f))["rows"]
-        best = np.array([doc["entries"][k]["J"] for k in keys])
-        bound = np.array([doc["entries"][k]["bound"] for k in keys])
-        ref = np.nanmin(np.array([r["J"] for r in rows], float), axis=0)
+        ref = np.nanmin(np.array([r["J"] for r in rows], float), axis=0)[idx]
         table = []
         for r in rows:
-            J = np.asarray(r["J"], float)
-            ok = np.asarray(r.get("feasible", np.isfinite(J)), bool) & np.isfinite(J)
+            J = np.asarray(r["J"], float)[idx]
+            ok = np.asarray(r.get("feasible", np.isfinite(np.asarray(r["J"], float))), bool)[idx] & np.isfinite(J)
             table.append({"method": r["method"], "budget": r["budget"], "ms": r["ms_per_scenario"],
-                          "feasible": float(ok.mean()),
+                          "scenarios": len(idx), "feasible": float(ok.mean()),
                           "gap_vs_best_found": float(np.mean(J[ok] / ref[ok] - 1)),
                           "gap_vs_certified": float(np.mean(J[ok] / np.minimum(best, ref)[ok] - 1)),
                           "gap_vs_bound": float(np.mean(J[ok] / bound[ok] - 1))})
@@ -135,7 +143,7 @@ def summary(doc: dict) -> list[dict]:
     groups: dict = {}
     for k, e in doc["entries"].items():
         m, fam, lim, _ = k.split("/")
-        groups.setdefault((m, fam, float(lim)), []).append(e)
+        groups.setdefault((m, fam, float(lim)), []).append(e)  # m: "mip:<map>" for the compact programme
     rows = []
     for (m, fam, lim), es in sorted(groups.items()):
         gaps = [e["gap"] for e in es if e["gap"] is not None]
@@ -175,7 +183,8 @@ def markdown(rows: list[dict], policy: dict, anytime: dict) -> str:
             lines.append(f"| {fam} | {v['scenarios']} | {v['feasible']:.0%} | {v['gap_vs_certified_plan']:.2%} | "
                          f"{v['certified_gap']:.2%} |")
     for fam, table in anytime.items():
-        lines += ["", f"Anytime rows of {fam} (`anytime_{fam}.json`, Helsinki, 64 scenarios) re-scored: mean gap "
+        lines += ["", f"Anytime rows of {fam} (`anytime_{fam}.json`, Helsinki, its first {table[0]['scenarios']} "
+                      f"scenarios) re-scored: mean gap "
                       f"against the best plan any earlier method found, against the best plan known now (the "
                       f"certified plans included), and against the bound.", "",
                   "| method | budget | ms/scenario | feasible | vs best found before | vs best known | vs bound |",
@@ -192,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--families", nargs="+", default=["s4", "s5"])
     ap.add_argument("--count", type=int, default=None, help="scenarios per set (default: s5 16, others 64)")
     ap.add_argument("--limits", nargs="+", type=float, default=[5.0, 30.0], help="seconds per scenario")
+    ap.add_argument("--solver", choices=["highs", "mip"], default="highs",
+                    help="mip: the compact programme alone (HiGHS branch and bound), for comparison")
     ap.add_argument("--report-only", action="store_true", help="write certify.md from the entries there are")
     args = ap.parse_args(argv)
     doc = _load()
@@ -199,7 +210,7 @@ def main(argv=None) -> int:
         for limit in args.limits:
             for fam in args.families:
                 for m in args.maps:
-                    certify_set(m, fam, args.count or (16 if fam == "s5" else 64), limit, doc)
+                    certify_set(m, fam, args.count or (16 if fam == "s5" else 64), limit, doc, args.solver)
     limit = 30.0
     pol = policy_gaps(doc, ("s4", "s5"), limit)
     anytime = rescore_anytime(doc, limit)

@@ -38,6 +38,10 @@ class Config:
     polish_kicks: int = _f(0, "kicks per chain in a round of polishing (iterated descent; one round unless "
                               "--polish-seconds-per-scenario; 0: 8 when that is given)", low=0)
     polish_chains: int = _f(8, "iterated-descent chains per scenario when polishing", low=1)
+    certify_seconds_per_scenario: float | None = _f(
+        None, "then the certifying solver (wta solve --method highs) from each plan for this long: each plan is "
+              "written with J, bound (a proven lower bound on the optimum), gap and optimal, and replaced where it "
+              "finds a better one", above=0)
 
 
 def run(cfg: Config, args: argparse.Namespace) -> int:
@@ -66,8 +70,19 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
                             sample_seconds=cfg.sample_seconds_per_scenario, progress="plan",
                             wall_clock=True)
     dt = time.perf_counter() - t0
+    plans = None
+    if cfg.certify_seconds_per_scenario:
+        from wta_jax.solvers import solve
+        from wta_jax.solvers.certify import certificates, summary_line
+
+        res = solve("highs", p, env_data, time_limit=cfg.certify_seconds_per_scenario,
+                    starts=(np.asarray(target), np.asarray(path)), progress="certify")
+        target, path = res.target, res.path
+        plans = arrays_to_plans(target, path)
+        for pl, cert in zip(plans, certificates(p, env_data, target, path, res.bound)):
+            pl.update(cert)
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
-    write_plans(cfg.out, arrays_to_plans(target, path))
+    write_plans(cfg.out, plans or arrays_to_plans(target, path))
     s = target.shape[0]
     how = "greedy" if cfg.samples == 0 else f"best of {cfg.samples} samples at T = {temperature:g}"
     how += f", {cfg.starts} unit orders" if cfg.starts > 1 else ""
@@ -77,4 +92,6 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     print(f"planned {s} scenarios ({how}) in "
           f"{dt:.2f} s, {1000 * dt / s:.2f} ms per scenario (compile included); mean J "
           f"{float(np.mean(fig.J)):.4f}, feasible {float(np.mean(fig.feasible)):.1%}; wrote {cfg.out}")
+    if plans:
+        print(summary_line(plans))
     return 0

@@ -69,17 +69,19 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
                 kicks=cfg.kicks, progress=f"solve {cfg.method}", wall_clock=True, starts=starts)
     plans = arrays_to_plans(res.target, res.path)
     if res.bound is not None:
-        _certified(plans, res, params, env_data)
+        from wta_jax.solvers.certify import certificates
+
+        for pl, cert in zip(plans, certificates(params, env_data, res.target, res.path, res.bound)):
+            pl.update(cert)
     write_plans(cfg.out, plans)
     s = len(res.found)
     missing = np.flatnonzero(~res.found)
     print(f"{cfg.method}: {s} scenarios, {res.seconds_per_scenario * 1000:.1f} ms per scenario (compile included), "
           f"feasible {res.found.mean():.1%}; wrote {cfg.out}")
     if res.bound is not None:
-        proven = sum(pl["optimal"] for pl in plans)
-        gaps = [pl["gap"] for pl in plans if pl["gap"] is not None]
-        mean = f"{np.mean(gaps):.3%}" if gaps else "-"
-        print(f"highs: proven optimal {proven} of {s}; mean certified gap {mean} (J / bound - 1, feasible plans)")
+        from wta_jax.solvers.certify import summary_line
+
+        print(summary_line(plans))
     if missing.size:
         listed = f"{missing[:20].tolist()}{' ...' if missing.size > 20 else ''}"
         if cfg.method == "exact":
@@ -88,19 +90,3 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
             print(f"no feasible plan found for scenarios {listed}", file=sys.stderr)
     return 0
 
-
-def _certified(plans: list, res, params, env_data) -> None:
-    """Add ``J``, ``bound``, ``gap`` and ``optimal`` to each plan (``bound`` null where none was proven,
-    ``gap`` null for an infeasible plan)."""
-    import math
-
-    import jax.numpy as jnp
-
-    from wta_jax.model import cost_set
-    from wta_jax.solvers.mip import OPTIMAL_GAP
-
-    fig = cost_set(env_data.scen, env_data.der, params, jnp.asarray(res.target), jnp.asarray(res.path))
-    for pl, J, feasible, b in zip(plans, fig.J.tolist(), fig.feasible.tolist(), res.bound.tolist()):
-        gap = J / b - 1.0 if feasible and math.isfinite(b) and b > 0 else None
-        pl.update(J=J, bound=b if math.isfinite(b) else None, gap=gap,
-                  optimal=gap is not None and gap <= OPTIMAL_GAP)

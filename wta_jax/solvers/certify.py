@@ -75,3 +75,30 @@ def certify(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple =
     found = r.target is not None
     target, path = (r.target, r.path) if found else none
     return Certificate(target, path, found, r.value, bound, seconds, r.nodes, r.trace if trace else [])
+
+
+def certificates(params: Params, env_data, target: np.ndarray, path: np.ndarray, bound: np.ndarray) -> list[dict]:
+    """What a plan file records of each certified plan (``target``, ``path [S, N]``, ``bound [S]``): ``J``,
+    ``bound`` (``None`` where none was proven), ``gap`` (``J / bound - 1``; ``None`` for an infeasible plan or no
+    positive bound) and ``optimal``."""
+    import math
+
+    import jax.numpy as jnp
+
+    from wta_jax.model import cost_set
+
+    fig = cost_set(env_data.scen, env_data.der, params, jnp.asarray(target), jnp.asarray(path))
+    out = []
+    for J, feasible, b in zip(fig.J.tolist(), fig.feasible.tolist(), np.asarray(bound, float).tolist()):
+        gap = J / b - 1.0 if feasible and math.isfinite(b) and b > 0 else None
+        out.append({"J": J, "bound": b if math.isfinite(b) else None, "gap": gap,
+                    "optimal": gap is not None and gap <= OPTIMAL_GAP})
+    return out
+
+
+def summary_line(records: list[dict]) -> str:
+    """One line on a set's certificates: how many are proven optimal, and the mean certified gap."""
+    gaps = [r["gap"] for r in records if r["gap"] is not None]
+    mean = f"{np.mean(gaps):.3%}" if gaps else "-"
+    return (f"highs: proven optimal {sum(r['optimal'] for r in records)} of {len(records)}; mean certified gap "
+            f"{mean} (J / bound - 1, feasible plans)")
