@@ -223,16 +223,17 @@ def branch_and_price(d: dict, p: Params, time_limit: float, starts: list | tuple
         if parent >= best_value - gap * abs(best_value):
             set_aside = min(set_aside, parent)
             continue
-        bound, lp, vals, done = _node(master, phases, forbid, force, deadline)
+        root = nodes == 0
+        bound, lp, vals, done = _node(master, phases, forbid, force, deadline - (plan_seconds if root else 0.0))
         nodes += 1
         bound = max(bound, parent)
-        if not done:
-            heapq.heappush(heap, (bound, order, forbid, force))  # unfinished: still open, with what it proved
-            break
-        if nodes == 1 and plan_seconds > 0:  # the root's columns as a set-partitioning programme: a plan
+        if root and plan_seconds > 0:  # the root's columns as a set-partitioning programme: a plan (time kept)
             found = _master_plan(master, min(plan_seconds, deadline - time.perf_counter()))
             if found is not None and found[0] < best_value:
                 best_value, best_plan = found[0], found[1:]
+        if not done:
+            heapq.heappush(heap, (bound, order, forbid, force))  # unfinished: still open, with what it proved
+            break
         lam = vals[master.k:]
         if not np.isfinite(bound):
             continue  # no plan in this node
