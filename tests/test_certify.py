@@ -197,3 +197,33 @@ def test_solve_cli_writes_certified_plans_and_takes_a_start(tmp_path, zug_set, c
     assert "highs: proven optimal 3 of 3" in capsys.readouterr().out
     certified = json.load(open(policy_plans))
     assert [pl["J"] for pl in certified] == pytest.approx([pl["J"] for pl in plans], rel=1e-6)  # both the optima
+
+
+def test_a_coarse_final_grid_keeps_the_tree_bound_below_the_optimum():
+    """With pricing on a rounded grid to the end (as above 25 units), column generation can stall on a plan
+    that is not optimal; the node's own (rounded) bound must then still count: on random scenarios the tree's
+    bound never exceeds the exact optimum, and a plan it calls closed is the optimum."""
+    from wta_jax.solvers.branch import branch_and_price
+    from wta_jax.solvers.exact import solve_exact
+
+    p = Params()
+    checked = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        n, k, L = 7, 2, 4
+        ut = rng.permutation(np.resize([0, 1, 2, 3], n))
+        Z = np.asarray(p.atk, float)[ut]
+        c, web = rng.uniform(1, 10, (n, k, L)), rng.uniform(0, 0.9, (n, k, L))
+        m, de = rng.uniform(0, 1, (n, k, L)), rng.uniform(0, 1, (n, k, L))
+        d = dict(unit_mask=np.ones(n, bool), target_mask=np.ones(k, bool), unit_type=ut, Z=Z, c=c, web=web, m=m,
+                 de=de, allowed=np.ones((n, k, L), bool), target_fp=rng.uniform(0.15, 0.35, k) * Z.sum(),
+                 T0=k * c.mean(), M0=k * m.mean(), De0=k * de.mean(), S0=Z.sum())
+        exact = solve_exact(d, p)
+        if exact is None:
+            continue
+        r = branch_and_price(d, p, 5.0, grids=((2, 2),))
+        assert r.bound <= exact[2] * (1 + 1e-9) + 1e-12
+        if r.closed:
+            assert r.value == pytest.approx(exact[2], rel=1e-6)
+        checked += 1
+    assert checked >= 8

@@ -27,7 +27,8 @@ _BIG = 1e6  # a price that puts a forced unit into its target's group wherever i
 class TreeResult:
     """``bound``: proven lower bound on ``J*`` (not yet lowered for floats; ``inf``: no feasible plan);
     ``target``, ``path [N]`` and ``value``: the best plan found (``None``, ``inf`` where none); ``nodes``;
-    ``trace``: ``(seconds, best value, bound)``; ``closed``: the tree was searched to the end."""
+    ``trace``: ``(seconds, best value, bound)``; ``closed``: the tree was searched to the end and the bound
+    meets the best plan (within the gap)."""
 
     bound: float
     target: np.ndarray | None
@@ -94,6 +95,8 @@ class _Master:
     def solve(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """``(value, unit prices pi [N] (<= 0), target prices mu [K], column values [C])``."""
         self.h.run()
+        if self.h.getModelStatus() != self.hs.HighsModelStatus.kOptimal:
+            raise RuntimeError(f"the master programme was not solved: {self.h.getModelStatus()}")
         sol = self.h.getSolution()
         duals = np.asarray(sol.row_dual)
         pi = np.zeros(self.pr.n)
@@ -249,24 +252,27 @@ def branch_and_price(d: dict, p: Params, time_limit: float, starts: list | tuple
                 for u in units:
                     share[(int(u), r)] = share.get((int(u), r), 0.0) + v
         frac = {pair: s for pair, s in share.items() if 1e-6 < s < 1 - 1e-6}
-        if not frac:  # integral: a plan
+        if not frac:  # integral: a plan; the node's bound still counts (its pricing may be rounded)
             target = np.full(pr.n, -1, np.int32)
             path = np.zeros(pr.n, np.int32)
-            for (r, units, paths, _), v in zip(master.cols, lam):
+            value = 0.0
+            for (r, units, paths, g), v in zip(master.cols, lam):
                 if v > 0.5:
                     target[units] = pr.targets[r].j
                     path[units] = paths
-            if lp < best_value:
-                best_value, best_plan = lp, (target, path)
+                    value += g
+            if value < best_value:
+                best_value, best_plan = value, (target, path)
+            set_aside = min(set_aside, bound)
             continue
         pair = min(frac, key=lambda x: abs(frac[x] - 0.5))
         heapq.heappush(heap, (bound, order, forbid, force | {pair}))
         heapq.heappush(heap, (bound, order + 1, forbid | {pair}, force))
         order += 2
         open_bound = min((h[0] for h in heap), default=best_value)
-        trace.append((time.perf_counter() - t0, best_value, min(open_bound, best_value)))
+        trace.append((time.perf_counter() - t0, best_value, min(open_bound, set_aside, best_value)))
     bound = min(min((h[0] for h in heap), default=_INF), set_aside, best_value)  # inf: no node holds a plan
     trace.append((time.perf_counter() - t0, best_value, bound))
     t, q = best_plan if best_plan is not None else (None, None)
     return TreeResult(bound, t, q, best_value, nodes, time.perf_counter() - t0, trace,
-                      closed=not heap)
+                      closed=not heap and bound >= best_value - gap * abs(best_value))

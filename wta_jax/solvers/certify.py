@@ -64,6 +64,9 @@ def certify(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple =
     """A plan of one scenario (``d`` as :func:`wta_jax.solvers.exact.solve_exact` takes it) and a proven bound on
     its optimum, within about ``time_limit`` seconds. ``starts``: plans ``(target [N], path [N])`` already at
     hand; the result is never worse than the best feasible one of them (their groups keep their best paths)."""
+    if p.z_min <= 0:
+        raise ValueError(f"the certifying solver needs z_min > 0 (every target engaged); this set has z_min = "
+                         f"{p.z_min}")
     t0 = time.perf_counter()
     n_all = len(np.asarray(d["unit_mask"]))
     none = np.full(n_all, -1, np.int32), np.zeros(n_all, np.int32)

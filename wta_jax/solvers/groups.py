@@ -23,11 +23,16 @@ import dataclasses
 
 import numpy as np
 
+from wta_jax.model import FEASIBLE_TOL
 from wta_jax.params import BZ, HQ, ZH, ZJ, Params
 from wta_jax.solvers.exact import _pareto
 
 TYPES = (ZH, HQ, ZJ, BZ)
 _INF = np.inf
+# Coverage is tested with the scorer's tolerance (a plan counts as feasible while V <= FEASIBLE_TOL, so each
+# target may fall short of z_min Zs_j, or exceed z_max Zs_j, by that share of Zs_j): the bound then holds for every
+# plan the scorer calls feasible (its lam V >= 0 only raises J).
+COVER_TOL = FEASIBLE_TOL
 
 
 @dataclasses.dataclass
@@ -113,7 +118,7 @@ def _target_value(pr: Problem, td: TargetData, maxc: float, maxweb: float, n_by_
     b1, _, b3, _ = (float(b) for b in p.beta)
     raw = float(n_by_type @ pr.atk)
     f = raw * (1.0 + p.hq_gain * n_by_type[HQ] + p.zh_gain * (1.0 - maxweb) * n_by_type[ZH])
-    if f < p.z_min * td.zs - 1e-9 or raw > p.z_max * td.zs + 1e-9:
+    if f < (p.z_min - COVER_TOL) * td.zs or raw > (p.z_max + COVER_TOL) * td.zs:
         return _INF
     return (b1 * maxc / (pr.T0 * (1.0 + p.bz_gain * n_by_type[BZ])) + sum_w
             + b3 * (raw - p.eta * max(0.0, f - td.zs)) / pr.S0)
@@ -179,7 +184,7 @@ def price(pr: Problem, td: TargetData, pi: np.ndarray, top: int = 4) -> tuple[fl
         mult = (1.0 + p.hq_gain * nh[None, None, :, None, None]
                 + p.zh_gain * gain[:, None, None, None, None] * nz[None, :, None, None, None])
         f = raw[None] * mult
-        ok = (f >= p.z_min * td.zs - 1e-9) & (raw[None] <= p.z_max * td.zs + 1e-9)
+        ok = (f >= (p.z_min - COVER_TOL) * td.zs) & (raw[None] <= (p.z_max + COVER_TOL) * td.zs)
         phi = b3 * (raw[None] - p.eta * np.maximum(0.0, f - td.zs)) / pr.S0
         tot = (np.where(ok, phi, _INF) + time_a[None, None, None, None, :]
                + prefix[0][a][:, :, None, None, None] + prefix[1][a][:, None, :, None, None]

@@ -35,6 +35,7 @@ import time
 
 import numpy as np
 
+from wta_jax.model import FEASIBLE_TOL
 from wta_jax.params import BZ, HQ, ZH, Params
 from wta_jax.solvers.exact import _pareto
 
@@ -185,11 +186,11 @@ def build(d: dict, p: Params) -> Model | None:
                   + [(col, -c[i, j, xq[col]]) for col in cs], lower=0.0)
         F = raw + [(r, p.hq_gain) for (h, jj), r in r_cols.items() if jj == j] \
             + [(qc, p.zh_gain) for (h, jj), qc in q_cols.items() if jj == j]
-        B.row(F, lower=p.z_min * zs[j] - 1e-9)  # coverage
-        B.row(raw, upper=cap + 1e-9)  # no more raw force than z_max Zs_j
+        B.row(F, lower=(p.z_min - FEASIBLE_TOL) * zs[j])  # coverage, to the scorer's tolerance
+        B.row(raw, upper=(p.z_max + FEASIBLE_TOL) * zs[j])  # no more raw force than z_max Zs_j
         B.row([(col, 1.0) for _, col in opts], lower=1.0)  # cut: every target is engaged
         most = 1.0 + p.hq_gain * n_of[HQ] + p.zh_gain * n_of[ZH]
-        B.row(raw, lower=p.z_min * zs[j] / most - 1e-9)  # cut: F_j <= raw_j (largest gain factor)
+        B.row(raw, lower=(p.z_min - FEASIBLE_TOL) * zs[j] / most)  # cut: F_j <= raw_j (largest gain factor)
         if excess_linear:
             offset += b3 * p.eta * zs[j] / S0
         else:
