@@ -1,4 +1,4 @@
-"""The certifying solver: the cost of docs/model.md section 4 as a mixed-integer linear programme (HiGHS).
+"""The compact programme: the cost of docs/model.md section 4 as one mixed-integer linear programme (HiGHS).
 
 At every integer point the programme's objective is ``J`` of the plan (plus ``lam V = 0``: only feasible plans
 are admitted), so the least value over the programme is ``J*`` and the solver's dual bound is a proven lower
@@ -26,7 +26,9 @@ Valid cuts: every target is engaged, ``raw_j`` is at least ``z_min Zs_j`` over t
 
 The programme's numbers are the set's float32 quantities in float64; the reported ``J`` of a plan is always
 :func:`wta_jax.model.cost`'s. The bound is lowered by :data:`BOUND_MARGIN` (relative) to stay below the float32
-cost of every plan, and a plan counts as proven optimal when its ``J`` is within :data:`OPTIMAL_GAP` of it.
+cost of every plan, and a plan counts as proven optimal when its ``J`` is within :data:`OPTIMAL_GAP` of it (both
+shared with the certifying solver, :mod:`wta_jax.solvers.certify`). Its bounds are far weaker than branch and
+price over groups (docs/measurements.md), so the certifying solver does not use it; it is the cross-check.
 """
 from __future__ import annotations
 
