@@ -301,7 +301,7 @@ def _plan_into(cfg: AssignConfig, folder: str, set_path: str, n_units: int, prep
     elif detail.startswith("no feasible plan exists") or bound == np.inf:
         optimality = "no feasible plan exists (proven); the least-cost plan found"
     elif bound is not None and np.isfinite(J) and bound > 0:
-        from wta_jax.solvers.mip import OPTIMAL_GAP
+        from wta_jax.solvers.certify import OPTIMAL_GAP
 
         gap = J / bound - 1.0
         optimality = "optimal (proven)" if gap <= OPTIMAL_GAP else f"within {gap:.2%} of optimal (proven)"

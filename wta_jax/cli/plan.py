@@ -73,14 +73,12 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     plans = None
     if cfg.certify_seconds_per_scenario:
         from wta_jax.solvers import solve
-        from wta_jax.solvers.certify import certificates, summary_line
+        from wta_jax.solvers.certify import certified_plans, summary_line
 
         res = solve("highs", p, env_data, time_limit=cfg.certify_seconds_per_scenario,
                     starts=(np.asarray(target), np.asarray(path)), progress="certify")
         target, path = res.target, res.path
-        plans = arrays_to_plans(target, path)
-        for pl, cert in zip(plans, certificates(p, env_data, target, path, res.bound)):
-            pl.update(cert)
+        plans = certified_plans(p, env_data, target, path, res.bound)
     fig = cost_set(env_data.scen, env_data.der, p, jax.numpy.asarray(target), jax.numpy.asarray(path))
     write_plans(cfg.out, plans or arrays_to_plans(target, path))
     s = target.shape[0]

@@ -67,20 +67,18 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     res = solve(cfg.method, params, env_data, seed=cfg.seed, time_limit=cfg.seconds_per_scenario, samples=cfg.samples,
                 chains=cfg.chains, steps=cfg.steps, population=cfg.population, generations=cfg.generations,
                 kicks=cfg.kicks, progress=f"solve {cfg.method}", wall_clock=True, starts=starts)
-    plans = arrays_to_plans(res.target, res.path)
     if res.bound is not None:
-        from wta_jax.solvers.certify import certificates
+        from wta_jax.solvers.certify import certified_plans, summary_line
 
-        for pl, cert in zip(plans, certificates(params, env_data, res.target, res.path, res.bound)):
-            pl.update(cert)
+        plans = certified_plans(params, env_data, res.target, res.path, res.bound)
+    else:
+        plans = arrays_to_plans(res.target, res.path)
     write_plans(cfg.out, plans)
     s = len(res.found)
     missing = np.flatnonzero(~res.found)
     print(f"{cfg.method}: {s} scenarios, {res.seconds_per_scenario * 1000:.1f} ms per scenario (compile included), "
           f"feasible {res.found.mean():.1%}; wrote {cfg.out}")
     if res.bound is not None:
-        from wta_jax.solvers.certify import summary_line
-
         print(summary_line(plans))
     if missing.size:
         listed = f"{missing[:20].tolist()}{' ...' if missing.size > 20 else ''}"
@@ -89,4 +87,3 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         else:
             print(f"no feasible plan found for scenarios {listed}", file=sys.stderr)
     return 0
-

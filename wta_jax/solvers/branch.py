@@ -64,12 +64,20 @@ class _Master:
             h.addCol(1e3, 0.0, inf, 1, np.array([r], np.int32), np.array([1.0]))
         self.cols: list = []  # (target row, units array, paths, cost)
         self.seen: set = set()
+        self.costs: dict = {}  # (target row, units) -> group_cost's (cost, paths), each group costed once
+
+    def cost(self, r: int, units: np.ndarray) -> tuple[float, np.ndarray | None]:
+        """:func:`wta_jax.solvers.groups.group_cost` of ``units`` at target row ``r`` (``inf`` for no units)."""
+        key = (r, tuple(int(u) for u in units))
+        if key not in self.costs:
+            self.costs[key] = group_cost(self.pr, self.pr.targets[r], units) if len(units) else (_INF, None)
+        return self.costs[key]
 
     def add(self, r: int, units: np.ndarray) -> bool:
         key = (r, tuple(int(u) for u in units))
-        if key in self.seen or not len(units):
+        if key in self.seen:
             return False
-        g, paths = group_cost(self.pr, self.pr.targets[r], units)
+        g, paths = self.cost(r, units)
         if not np.isfinite(g):
             return False
         self.seen.add(key)
@@ -141,8 +149,7 @@ def _node(master: _Master, phases: list, forbid, force, deadline: float, top: in
             v, groups = _price_node(phases[phase], r, pi, forbid, force, top)
             total += v
             for g in groups:
-                gc = group_cost(master.pr, master.pr.targets[r], g)[0]
-                if gc - pi[g].sum() - mu[r] < -1e-9:
+                if master.cost(r, g)[0] - pi[g].sum() - mu[r] < -1e-9:
                     added += master.add(r, g)
         if complete:
             best = max(best, total)
@@ -211,7 +218,7 @@ def branch_and_price(d: dict, p: Params, time_limit: float, starts: list | tuple
         for j, r in row_of.items():
             units = np.flatnonzero(t == j)
             master.add(r, units)
-            g, paths = group_cost(pr, pr.targets[r], units) if len(units) else (_INF, None)
+            g, paths = master.cost(r, units)
             value += g
             if np.isfinite(g):
                 target[units], path[units] = j, paths

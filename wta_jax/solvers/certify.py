@@ -7,8 +7,8 @@ and branching on (unit, target) pairs closes what the relaxation leaves. The com
 (:mod:`wta_jax.solvers.mip`, the other encoding of the same cost) was measured against it and gives far weaker
 bounds (docs/measurements.md).
 
-The bound reported is lowered for floats (:func:`wta_jax.solvers.mip.lowered`); a plan is proven optimal when
-its ``J`` is within :data:`wta_jax.solvers.mip.OPTIMAL_GAP` of it.
+The bound reported is lowered for floats (:func:`lowered`); a plan is proven optimal when its ``J`` is within
+:data:`OPTIMAL_GAP` of it.
 """
 from __future__ import annotations
 
@@ -19,10 +19,18 @@ import numpy as np
 
 from wta_jax.params import Params
 from wta_jax.solvers.branch import branch_and_price
-from wta_jax.solvers.mip import OPTIMAL_GAP, lowered
 
+# The bound is lowered by this share of itself: the solvers' tolerances and the float32 evaluation of J.
+BOUND_MARGIN = 2e-6
+# A plan whose J is within this share of the bound is proven optimal.
+OPTIMAL_GAP = 1e-5
 PLAN_SHARE = 0.1  # share of the time limit for the root's set-partitioning plan
 EXACT_UNITS = 25  # up to this many units pricing ends on the exact grid; above, on 128 x 32 thresholds
+
+
+def lowered(bound: float) -> float:
+    """A dual bound made safe for the float32 cost (:data:`BOUND_MARGIN`)."""
+    return bound - BOUND_MARGIN * max(abs(bound), 1e-3)
 
 
 @dataclasses.dataclass
@@ -80,23 +88,25 @@ def certify(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple =
     return Certificate(target, path, found, r.value, bound, seconds, r.nodes, r.trace if trace else [])
 
 
-def certificates(params: Params, env_data, target: np.ndarray, path: np.ndarray, bound: np.ndarray) -> list[dict]:
-    """What a plan file records of each certified plan (``target``, ``path [S, N]``, ``bound [S]``): ``J``,
-    ``bound`` (``None`` where none was proven), ``gap`` (``J / bound - 1``; ``None`` for an infeasible plan or no
-    positive bound) and ``optimal``."""
+def certified_plans(params: Params, env_data, target: np.ndarray, path: np.ndarray, bound: np.ndarray
+                    ) -> list[dict]:
+    """The plan file's entries of certified plans (``target``, ``path [S, N]``, ``bound [S]``): each plan with
+    ``J``, ``bound`` (``None`` where none was proven), ``gap`` (``J / bound - 1``; ``None`` for an infeasible plan
+    or no positive bound) and ``optimal``."""
     import math
 
     import jax.numpy as jnp
 
+    from wta_jax.io import arrays_to_plans
     from wta_jax.model import cost_set
 
     fig = cost_set(env_data.scen, env_data.der, params, jnp.asarray(target), jnp.asarray(path))
-    out = []
-    for J, feasible, b in zip(fig.J.tolist(), fig.feasible.tolist(), np.asarray(bound, float).tolist()):
+    plans = arrays_to_plans(target, path)
+    for plan, J, feasible, b in zip(plans, fig.J.tolist(), fig.feasible.tolist(), np.asarray(bound, float).tolist()):
         gap = J / b - 1.0 if feasible and math.isfinite(b) and b > 0 else None
-        out.append({"J": J, "bound": b if math.isfinite(b) else None, "gap": gap,
-                    "optimal": gap is not None and gap <= OPTIMAL_GAP})
-    return out
+        plan.update(J=J, bound=b if math.isfinite(b) else None, gap=gap,
+                    optimal=gap is not None and gap <= OPTIMAL_GAP)
+    return plans
 
 
 def summary_line(records: list[dict]) -> str:

@@ -25,9 +25,8 @@ Valid cuts: every target is engaged, ``raw_j`` is at least ``z_min Zs_j`` over t
 ``t_j`` at least its cheapest path's time over the largest divisor.
 
 The programme's numbers are the set's float32 quantities in float64; the reported ``J`` of a plan is always
-:func:`wta_jax.model.cost`'s. The bound is lowered by :data:`BOUND_MARGIN` (relative) to stay below the float32
-cost of every plan, and a plan counts as proven optimal when its ``J`` is within :data:`OPTIMAL_GAP` of it (both
-shared with the certifying solver, :mod:`wta_jax.solvers.certify`). Its bounds are far weaker than branch and
+:func:`wta_jax.model.cost`'s. The bound is lowered as the certifying solver's is
+(:data:`wta_jax.solvers.certify.BOUND_MARGIN`), and a plan within its ``OPTIMAL_GAP`` counts as proven optimal. Its bounds are far weaker than branch and
 price over groups (docs/measurements.md), so the certifying solver does not use it; it is the cross-check.
 """
 from __future__ import annotations
@@ -39,12 +38,9 @@ import numpy as np
 
 from wta_jax.model import FEASIBLE_TOL
 from wta_jax.params import BZ, HQ, ZH, Params
+from wta_jax.solvers.certify import OPTIMAL_GAP, lowered
 from wta_jax.solvers.exact import _pareto
 
-# The bound is lowered by this share of itself: the solver's tolerances and the float32 evaluation of J.
-BOUND_MARGIN = 2e-6
-# A plan whose J is within this share of the bound is proven optimal.
-OPTIMAL_GAP = 1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,8 +250,7 @@ class MipResult:
     """One scenario's outcome. ``target``, ``path [N]`` (all reserve where no plan was found), ``found``: a plan
     satisfying the programme was found; ``bound``: the proven lower bound on ``J*`` (already lowered by
     :data:`BOUND_MARGIN`; ``inf`` where the programme is proven infeasible); ``infeasible``: proven to have no
-    feasible plan; ``objective``: the programme's value of the plan; ``seconds``; ``trace``: ``(seconds,
-    incumbent objective, bound)`` as the search went (with ``trace=True``)."""
+    feasible plan; ``objective``: the programme's value of the plan; ``seconds``; ``nodes``: of the search."""
 
     target: np.ndarray
     path: np.ndarray
@@ -265,21 +260,13 @@ class MipResult:
     objective: float
     seconds: float
     nodes: int
-    trace: list
 
 
-def lowered(bound: float) -> float:
-    """A dual bound made safe for the float32 cost (:data:`BOUND_MARGIN`)."""
-    return bound - BOUND_MARGIN * max(abs(bound), 1e-3)
-
-
-def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple = (), trace: bool = False,
-              stop_at: float = -np.inf, threads: int = 1) -> MipResult:
+def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple = ()) -> MipResult:
     """Solve one scenario's programme with HiGHS within ``time_limit`` seconds (building it included).
 
     ``starts``: plans ``(target [N], path [N])`` to begin from (any method's); the best of them the programme
-    admits is the first incumbent, so the bound certifies that plan at least. ``stop_at``: stop as soon as an
-    incumbent's value is at most this (a bound known from elsewhere shows it optimal).
+    admits is the first incumbent, so the bound certifies that plan at least.
     """
     import highspy
 
@@ -288,10 +275,10 @@ def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple
     none = np.full(n_all, -1, np.int32), np.zeros(n_all, np.int32)
     model = build(d, p)
     if model is None:
-        return MipResult(*none, False, np.inf, True, np.inf, time.perf_counter() - t0, 0, [])
+        return MipResult(*none, False, np.inf, True, np.inf, time.perf_counter() - t0, 0)
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", threads)
+    h.setOptionValue("threads", 1)
     h.setOptionValue("mip_rel_gap", OPTIMAL_GAP / 10)
     h.setOptionValue("mip_abs_gap", 1e-9)
     h.setOptionValue("random_seed", 0)
@@ -318,17 +305,6 @@ def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple
         sol.col_value = best_start.tolist()
         sol.value_valid = True
         h.setSolution(sol)
-    points = [(time.perf_counter() - t0, best_value, -np.inf)] if trace else []
-
-    def watch(e):
-        primal = float(e.data_out.mip_primal_bound)
-        if trace and (not points or primal < points[-1][1] or e.data_out.mip_dual_bound > points[-1][2] + 1e-9):
-            points.append((time.perf_counter() - t0, primal, float(e.data_out.mip_dual_bound)))
-        if primal <= stop_at:
-            e.data_in.user_interrupt = True
-
-    h.cbMipImprovingSolution.subscribe(watch)
-    h.cbMipInterrupt.subscribe(watch)
     h.setOptionValue("time_limit", max(1e-3, time_limit - (time.perf_counter() - t0)))
     h.run()
     info = h.getInfo()
@@ -337,7 +313,7 @@ def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple
     found = info.primal_solution_status == highspy.SolutionStatus.kSolutionStatusFeasible
     seconds = time.perf_counter() - t0
     if infeasible:
-        return MipResult(*none, False, np.inf, True, np.inf, seconds, int(info.mip_node_count), points)
+        return MipResult(*none, False, np.inf, True, np.inf, seconds, int(info.mip_node_count))
     bound = lowered(float(info.mip_dual_bound))
     target, path = none
     objective = np.inf
@@ -349,9 +325,7 @@ def solve_mip(d: dict, p: Params, time_limit: float = 30.0, starts: list | tuple
         target[model.x_unit[on]] = model.x_target[on]
         path[model.x_unit[on]] = model.x_path[on]
         objective = float(info.objective_function_value)
-    if trace:
-        points.append((seconds, objective, float(info.mip_dual_bound)))
-    return MipResult(target, path, found, bound, False, objective, seconds, int(info.mip_node_count), points)
+    return MipResult(target, path, found, bound, False, objective, seconds, int(info.mip_node_count))
 
 
 def satisfies(model: Model, v: np.ndarray, tol: float = 1e-7) -> bool:
