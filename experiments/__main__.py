@@ -37,6 +37,7 @@ STUDIES = {
     "evaluate-policy": ("experiments.studies.evaluate_policy", (), "one policy's held-out evaluation"),
     "gym-speed": ("experiments.studies.gym_speed", (), "the gymnasium doors' env steps/s, raw and under "
                                                        "MaskablePPO"),
+    "train-speed": ("experiments.studies.train_speed", (), "training throughput of two commits, alternating"),
     "city-maps": ("experiments.studies.city_maps", (), "load_map and wta assign on every map, all-pairs paths "
                                                        "cached or recomputed"),
 }

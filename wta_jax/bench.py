@@ -190,9 +190,11 @@ def _bench_env_data(seed: int):
     return p, make_env_data(scenarios_from_set(d), p)
 
 
-def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, repeats: int = 3) -> dict:
+def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, repeats: int = 3,
+                plan: bool = True) -> dict:
     """Env steps per second of the full training program (rollout + PPO update + NPE) per batch size: the
-    best of ``repeats`` timed chunks of ``updates`` updates after a compiled first chunk."""
+    best of ``repeats`` timed chunks of ``updates`` updates after a compiled first chunk; then, with ``plan``,
+    planning's figures (:func:`bench_plan`)."""
     p, data = _bench_env_data(seed)
     import jax
 
@@ -226,7 +228,8 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
         print(f"num_envs {e:5d}: {steps / sec:9,.0f} env steps/s (rollout + update + NPE), compile ~"
               f"{first - sec:5.1f} s, {per_step / 1e6:6.2f} MFLOP per env step (network), "
               f"{100 * row['matmul_share']:5.1f} % of the matmul rate, peak memory {row['peak_rss_mib']:.0f} MiB")
-    out.update(bench_plan(seed, data=data, p=p))
+    if plan:
+        out.update(bench_plan(seed, data=data, p=p))
     return out
 
 

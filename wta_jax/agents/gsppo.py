@@ -8,6 +8,8 @@ One update (Algorithm 3):
 3. advantages by GAE, bootstrapped with the EHR's final state (Algorithm 1, line 7);
 4. ``update_epochs`` of PPO-clip over minibatches of whole sequences of length ``seq_len``, re-running the
    GRU through each sequence from the state stored at its start (Algorithm 1, line 8; Algorithm 3, lines 12-17).
+   Each minibatch's gradient is summed over slices of ``micro_batch`` sequences, and the rollout's forward
+   pass runs as many rows a slice (:mod:`wta_jax.agents.microbatch`: the same numbers, in cache on a CPU).
    With ``imitation_coef > 0`` (not in the paper) every minibatch's loss also holds that weight times the
    cross-entropy of exact plans' actions, on one batch of plans per update replayed in the environment
    (:func:`wta_jax.agents.imitation.sample_expert`): cloning keeps the plans near the optimum, RL teaches
@@ -38,6 +40,7 @@ from wta_jax.env import AssignmentEnv, EnvData, Observation, mean_where, normali
 from wta_jax.agents.diagnostics import (COLUMNS as DIAGNOSTICS, layer_diagnostics, not_computed,
                                         parameter_diagnostics)
 from wta_jax.agents.imitation import imitation_loss, sample_expert
+from wta_jax.agents.microbatch import micro_batches, per_slice, sliced, summed_grad
 from wta_jax.agents.networks import sequence_pass
 from wta_jax.agents.npe import npe
 from wta_jax.params import Params
@@ -64,6 +67,10 @@ class GsppoConfig(CommonConfig):
                                   "mixed in after every update (docs/design.md says why 1e-3)", low=0)
     npe_policy: float = _f(1e-3, "NPE beta of the policy head", low=0)
     npe_value: float = _f(1e-3, "NPE beta of the value head", low=0)
+    micro_batch: int | None = _f(None, "sequences per slice of a minibatch's gradient (the same gradient, summed "
+                                       "a slice at a time so that a slice's activations stay in cache: "
+                                       "wta_jax.agents.microbatch); 0: the whole minibatch at once; default: "
+                                       "8 on a CPU, 0 on an accelerator", low=0)
     layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
     imitation_coef: float = _f(0.0, "weight of a behaviour-cloning term beside the PPO loss: the cross-entropy of "
                                     "the training sets' exact plans' actions (solved once and cached beside each "
@@ -203,29 +210,38 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
                            h=net.initial_carry(n_env), last_done=jnp.ones((n_env,), bool),
                            ep_return=jnp.zeros((n_env,)), key=key, update=jnp.zeros((), jnp.int32))
 
-    def loss_fn(params, seq: Transition, adv, targets, ent_coef, expert):
-        """PPO loss over sequences ``[seq_len, B]``, the GRU re-run from each sequence's stored start state;
-        plus ``imitation_coef`` times the cross-entropy of the expert's actions along ``expert`` (or ``None``)."""
+    def loss_sums(params, seq: Transition, adv, targets, ent_coef, count):
+        """The PPO loss of sequences ``[b, seq_len]`` (batch-major) as its share of a minibatch of ``count``
+        samples (its terms summed over these samples, divided by ``count``: the minibatch's loss is the sum of
+        its slices'),
+        the GRU re-run from each sequence's stored start state; ``adv`` already normalised over the minibatch.
+        Aux: the sums of the actor and critic losses, the entropy and the approximate KL."""
 
-        # Only the GRU is sequential: embeddings and heads run on all seq_len x B steps at once.
-        logits, value = sequence_pass(net, params, seq.h[0], seq.obs, seq.reset)
+        # Only the GRU is sequential: embeddings and heads run on all seq_len x b steps at once.
+        logits, value = sequence_pass(net, params, seq.h[:, 0], seq.obs, seq.reset, time_major=False)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, seq.action[..., None], -1)[..., 0]
         ratio = jnp.exp(logp - seq.log_prob)
-        a = (adv - adv.mean()) / (adv.std() + 1e-8)
-        actor = -jnp.minimum(ratio * a, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * a).mean()
+        actor = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv).sum()
         v_clip = seq.value + jnp.clip(value - seq.value, -cfg.clip_eps, cfg.clip_eps)
-        critic = 0.5 * jnp.maximum((value - targets) ** 2, (v_clip - targets) ** 2).mean()
-        probs = jnp.exp(logp_all)
-        entropy = -(probs * logp_all).sum(-1).mean()
-        total = actor + cfg.vf_coef * critic - ent_coef * entropy
-        approx_kl = ((ratio - 1) - (logp - seq.log_prob)).mean()
-        if expert is None:
-            ce = jnp.full((), jnp.nan)
-        else:  # the expert's value targets are costs, not this environment's returns: no value term
-            _, (ce, _, _) = imitation_loss(net, params, expert, value_coef=0.0)
-            total = total + cfg.imitation_coef * ce
-        return total, (actor, critic, entropy, approx_kl, ce)
+        critic = 0.5 * jnp.maximum((value - targets) ** 2, (v_clip - targets) ** 2).sum()
+        entropy = -(jnp.exp(logp_all) * logp_all).sum()
+        approx_kl = ((ratio - 1) - (logp - seq.log_prob)).sum()
+        total = (actor + cfg.vf_coef * critic - ent_coef * entropy) / count
+        return total, (actor, critic, entropy, approx_kl)
+
+    def imitation(params, expert):
+        """The behaviour-cloning term and its cross-entropy (the expert's value targets are costs, not this
+        environment's returns: no value term)."""
+        _, (ce, _, _) = imitation_loss(net, params, expert, value_coef=0.0)
+        return cfg.imitation_coef * ce, ce
+
+    # Cache-sized slices (wta_jax.agents.microbatch): of a minibatch's sequences for the gradient, and of the
+    # environments (as many rows a slice) for the rollout's forward pass.
+    mb_size = n_env * (cfg.num_steps // cfg.seq_len) // cfg.num_minibatches
+    slice_sequences = per_slice(cfg.micro_batch)
+    parts = micro_batches(mb_size, slice_sequences)
+    rollout_parts = micro_batches(n_env, slice_sequences * cfg.seq_len)
 
     def update(runner: RunnerState, data: EnvData, npe_scale=1.0) -> tuple[RunnerState, dict]:
         env = env_of(data)
@@ -233,7 +249,7 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
 
         def env_step(r: RunnerState, _):
             key, k_act, k_reset = jax.random.split(r.key, 3)
-            h, logits, value = net.apply(r.params, r.h, r.obs, r.last_done)
+            h, logits, value = sliced(lambda *a: net.apply(r.params, *a), rollout_parts)(r.h, r.obs, r.last_done)
             action = jax.random.categorical(k_act, logits)
             log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], -1)[:, 0]
             state, reward, done, info = jax.vmap(env.step_state)(r.env_state, action)
@@ -254,13 +270,13 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
         _, _, last_value = net.apply(runner.params, runner.h, runner.obs, runner.last_done)
         adv, targets = gae(cfg, traj, last_value)
 
-        # Sequences: [T, E] -> [seq_len, E * T / seq_len]; each column one sequence.
+        # Sequences, stored one after another: [T, E, ...] -> [E * T / seq_len, seq_len, ...].
         n_chunks = cfg.num_steps // cfg.seq_len
 
         def to_seq(x):
             x = x.reshape((n_chunks, cfg.seq_len) + x.shape[1:])  # [C, seq, E, ...]
-            x = jnp.swapaxes(x, 0, 1)  # [seq, C, E, ...]
-            return x.reshape((cfg.seq_len, n_chunks * n_env) + x.shape[3:])
+            x = jnp.swapaxes(x, 1, 2)  # [C, E, seq, ...]
+            return x.reshape((n_chunks * n_env, cfg.seq_len) + x.shape[3:])
 
         seqs = jax.tree_util.tree_map(to_seq, (traj, adv, targets))
         n_seq = n_chunks * n_env
@@ -276,19 +292,26 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
 
         def epoch(carry, key):
             params, opt_state = carry
-            perm = jax.random.permutation(key, n_seq)
-            mb = jax.tree_util.tree_map(
-                lambda x: jnp.swapaxes(jnp.take(x, perm, axis=1).reshape(
-                    (x.shape[0], cfg.num_minibatches, n_seq // cfg.num_minibatches) + x.shape[2:]), 0, 1), seqs)
+            # Each minibatch: its sequences' indices, [minibatch, part, sequences of a part].
+            order = jax.random.permutation(key, n_seq).reshape(cfg.num_minibatches, parts, mb_size // parts)
 
-            def minibatch(carry, batch):
+            def minibatch(carry, index):
                 params, opt_state = carry
-                seq, a, tg = batch
-                grads, aux = jax.grad(loss_fn, has_aux=True)(params, seq, a, tg, ent_coef, expert)
+                seq, a, tg = jax.tree_util.tree_map(lambda x: jnp.take(x, index, axis=0, mode="clip"), seqs)
+                a = (a - a.mean()) / (a.std() + 1e-8)
+                count = a.size
+                grads, sums = summed_grad(lambda q, part: loss_sums(q, *part, ent_coef, count), params,
+                                          (seq, a, tg), parts)
+                actor, critic, entropy, kl = (x / count for x in sums)
+                ce = jnp.full((), jnp.nan)
+                if expert is not None:
+                    extra, ce = jax.grad(imitation, has_aux=True)(params, expert)
+                    grads = jax.tree_util.tree_map(jnp.add, grads, extra)
                 updates, opt_state = tx.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), (*aux, optax.tree.norm(grads))
+                return ((optax.apply_updates(params, updates), opt_state),
+                        (actor, critic, entropy, kl, ce, optax.tree.norm(grads)))
 
-            (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), mb)
+            (params, opt_state), aux = jax.lax.scan(minibatch, (params, opt_state), order)
             return (params, opt_state), aux
 
         runner_params = runner.params

@@ -22,6 +22,7 @@ Example:
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import chex
@@ -34,6 +35,29 @@ from wta_jax.agents.init import orthogonal
 
 GROUPS = ("encoder", "policy", "value")
 NEG_INF = -1e9
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def masked_max(x: chex.Array, mask: chex.Array, axes: tuple[int, ...]) -> chex.Array:
+    """``x``'s maximum over ``axes`` among the entries where ``mask`` (broadcast against ``x``), ``-inf`` where
+    none is. Its gradient is JAX's own (shared equally among tied entries), computed in one pass over ``x``
+    instead of JAX's several: on a CPU the pooling over options is bound by memory traffic."""
+    return jnp.where(mask, x, -jnp.inf).max(axis=axes)
+
+
+def _masked_max_fwd(x, mask, axes):
+    top = masked_max(x, mask, axes)
+    return top, (x, mask, top)
+
+
+def _masked_max_bwd(axes, res, g):
+    x, mask, top = res
+    hit = mask & (x == jnp.expand_dims(top, axes))
+    share = g / jnp.maximum(hit.sum(axis=axes), 1)
+    return jnp.where(hit, jnp.expand_dims(share, axes), 0.0), None
+
+
+masked_max.defvjp(_masked_max_fwd, _masked_max_bwd)
 
 
 class MLP(nn.Module):
@@ -95,19 +119,20 @@ class Encoder(nn.Module):
         unit = self._relu("unit", self.unit(obs.unit))  # [..., H]
         self.sow("intermediates", "unit_act", unit)
         # The units still to come, a set per target: masked mean and max over units of a shared embedding.
-        lat = self._relu("later", self.later(obs.later))  # [..., N, K, H]
+        pre = self.later(obs.later)  # [..., N, K, H]
         lmask = obs.later[..., :1] > 0  # [..., N, K, 1]
-        lat = jnp.where(lmask, lat, 0.0)
+        lat = jnp.where(lmask, self._relu("later", pre), 0.0)
         self.sow("intermediates", "later_act", lat)
         lat_mean = lat.sum(-3) / jnp.maximum(lmask.sum(-3), 1)
-        lat_max = lat.max(-3)  # embeddings are >= 0: 0 stands for "none"
+        # the max of the embeddings (>= 0; 0 stands for "none"); without a normalisation, the ReLU of the max
+        lat_max = lat.max(-3) if self.layer_norm else nn.relu(masked_max(pre, lmask, (-3,)))
         tgt = self._relu("target", self.target(jnp.concatenate([obs.targets, lat_mean, lat_max], -1)))  # [..., K, H]
         self.sow("intermediates", "target_act", tgt)
         opt = self.option(obs.options)  # [..., K, L, H], linear: the scorer adds to it
         tmask = obs.targets[..., -2:-1]  # [..., K, 1] target mask feature
         tgt_pool = (tgt * tmask).sum(-2) / jnp.maximum(tmask.sum(-2), 1.0)
         omask = obs.action_mask[..., 1:].reshape(opt.shape[:-1])[..., None]
-        opt_pool = jnp.where(omask, nn.relu(opt), NEG_INF).max(axis=(-3, -2))
+        opt_pool = nn.relu(masked_max(opt, omask, (-3, -2)))  # the max of relu(opt): the ReLU of the max
         opt_pool = jnp.where(omask.any(axis=(-3, -2)), opt_pool, 0.0)
         x = self._relu("summary", self.summary(jnp.concatenate([unit, tgt_pool, opt_pool, obs.reserve], -1)))
         self.sow("intermediates", "summary_act", x)
@@ -163,14 +188,47 @@ class ActorCritic(nn.Module):
         return logits, obs.J_now - final_J
 
 
-def sequence_pass(net: "ActorCritic", params, h0: chex.Array, obs: Observation, reset: chex.Array
-                  ) -> tuple[chex.Array, chex.Array]:
+def sequence_pass(net: "ActorCritic", params, h0: chex.Array, obs: Observation, reset: chex.Array,
+                  time_major: bool = True) -> tuple[chex.Array, chex.Array]:
     """``(logits [T, B, 1 + K L], value [T, B])`` of ``net`` along sequences ``obs [T, B, ...]`` from the carries
     ``h0 [B, H]``, ``reset [T, B]`` marking episode starts: embeddings and heads of all steps at once, only the
-    EHR scanned over time -- the same as applying the network one step at a time (tested)."""
+    EHR scanned over time (:func:`gru_sequence`) -- the same as applying the network one step at a time
+    (tested). With ``time_major`` off every ``[T, B]`` above is ``[B, T]`` (sequences stored one after another;
+    only the ``[B, T, H]`` step summaries are transposed for the scan)."""
     emb = net.apply(params, obs, method=net.embed)
-    _, ctx = jax.lax.scan(lambda h, xs: net.apply(params, h, *xs, method=net.memory), h0, (emb.x, reset))
+    if not net.recurrent:  # no memory: the context of every step at once
+        _, ctx = net.apply(params, h0, emb.x, reset, method=net.memory)
+    else:
+        x = emb.x if time_major else jnp.swapaxes(emb.x, 0, 1)
+        r = reset if time_major else jnp.swapaxes(reset, 0, 1)
+        ctx = gru_sequence(params["params"]["encoder"]["ehr"], h0, x, r)
+        ctx = ctx if time_major else jnp.swapaxes(ctx, 0, 1)
     return net.apply(params, emb, ctx, obs, method=net.head)
+
+
+def gru_sequence(gru: dict, h0: chex.Array, x: chex.Array, reset: chex.Array) -> chex.Array:
+    """The EHR's states ``[T, B, H]`` along inputs ``x [T, B, H]`` from ``h0 [B, H]``, the state zeroed where
+    ``reset [T, B]``: flax's ``GRUCell`` (parameters ``gru``: ``ir iz in hr hz hn``) step by step, with the
+    input projections of all steps done before the scan in one matrix product and the three recurrent ones
+    fused into one, so that each step is one small product and a few elementwise operations."""
+    H = h0.shape[-1]
+    w_x = jnp.concatenate([gru[g]["kernel"] for g in ("ir", "iz", "in")], -1)  # [H, 3H]
+    b_x = jnp.concatenate([gru[g]["bias"] for g in ("ir", "iz", "in")], -1)
+    w_h = jnp.concatenate([gru[g]["kernel"] for g in ("hr", "hz", "hn")], -1)
+    b_h = jnp.concatenate([jnp.zeros((2 * H,), w_h.dtype), gru["hn"]["bias"]])
+    xs = x @ w_x + b_x  # [T, B, 3H]
+
+    def step(h, inp):
+        x_t, start = inp
+        h = jnp.where(start[:, None], 0.0, h)
+        hh = h @ w_h + b_h
+        r = jax.nn.sigmoid(x_t[:, :H] + hh[:, :H])
+        z = jax.nn.sigmoid(x_t[:, H:2 * H] + hh[:, H:2 * H])
+        n = jnp.tanh(x_t[:, 2 * H:] + r * hh[:, 2 * H:])
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    return jax.lax.scan(step, h0, (xs, reset))[1]
 
 
 class Policy(nn.Module):

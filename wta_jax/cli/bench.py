@@ -24,6 +24,9 @@ class Config:
     seed: int = _f(12345, "seed of the benchmark's scenarios")
     policy: str | None = _f(None, "with --what plan: the trained policy whose guarded greedy planning is timed "
                                   "(default: the shipped one)")
+    num_envs: tuple[int, ...] = _f((), "with --what train: the environment counts to measure (default: 64 256 "
+                                       "1024 4096 for gsppo, 256 1024 for the others)")
+    plan: bool = _f(True, "with --what train --algo gsppo: planning's figures after training's")
     json_out: str | None = _f(None, "also write the figures to this JSON file")
 
 
@@ -40,9 +43,10 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     elif cfg.what == "diagnostics":
         res = bench.bench_diagnostics(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
     elif cfg.algo == "gsppo":
-        res = bench.bench_train(cfg.seed)
+        res = bench.bench_train(cfg.seed, **({"env_counts": cfg.num_envs} if cfg.num_envs else {}), plan=cfg.plan)
     else:
-        res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
+        res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,),
+                                **({"env_counts": cfg.num_envs} if cfg.num_envs else {}))
     if cfg.json_out:
         atomic_write_text(cfg.json_out, json.dumps(res, indent=2) + "\n")
     return 0
