@@ -3,9 +3,9 @@ a time so that a slice's activations stay in the processor's cache.
 
 On a CPU, the PPO loss is bound by memory traffic, not arithmetic: every minibatch of 512 sequences x 14 steps
 holds per-option activations of ``[7,168 x 4 x 20, 32]`` floats (73 MB), and each elementwise pass of the forward
-and backward reads and writes all of it. Scanning over slices of 8 sequences keeps each slice's activations
-(~1 MB) in cache; ``wta bench --what train`` measures what that buys (docs/measurements.md). On an accelerator
-one pass over the whole batch is faster: there the default is no slicing.
+and backward reads and writes all of it. Scanning over slices of 16 sequences keeps each slice's activations
+(~2 MB) in cache; ``python -m experiments train-speed`` measures what that buys (docs/measurements.md). On an
+accelerator the default is one pass over the whole batch (a GPU's parallelism wants it; not measured yet).
 
 Example:
     >>> grads, sums = summed_grad(loss_sum, params, batch, parts=4)  # doctest: +SKIP
@@ -17,7 +17,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 
-CPU_SEQUENCES = 8  # sequences per micro-batch on a CPU (docs/measurements.md, "Training")
+CPU_SEQUENCES = 16  # sequences per slice on a CPU (docs/measurements.md, "Training")
 
 
 def per_slice(sequences: int | None) -> int:
