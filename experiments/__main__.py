@@ -38,6 +38,7 @@ STUDIES = {
     "gym-speed": ("experiments.studies.gym_speed", (), "the gymnasium doors' env steps/s, raw and under "
                                                        "MaskablePPO"),
     "train-speed": ("experiments.studies.train_speed", (), "training throughput of two commits, alternating"),
+    "train-profile": ("experiments.studies.train_profile", (), "where one GSPPO update spends its time"),
     "city-maps": ("experiments.studies.city_maps", (), "load_map and wta assign on every map, all-pairs paths "
                                                        "cached or recomputed"),
 }
