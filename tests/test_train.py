@@ -134,11 +134,13 @@ def test_ehr_state_resets_at_episode_start(small):
     assert not np.allclose(np.asarray(h2), np.asarray(h0))  # without a reset the history matters
 
 
-def test_sequence_pass_equals_step_by_step(small):
-    """The loss's pass over a sequence (embeddings and heads of all steps at once, only the GRU scanned) gives
-    the logits and values of applying the network one step at a time, resets included."""
+@pytest.mark.parametrize("algo", ["gsppo", "ppo"])
+def test_sequence_pass_equals_step_by_step(small, algo):
+    """The loss's pass over a sequence (embeddings and heads of all steps at once, only the GRU scanned; no scan
+    without the GRU) gives the logits and values of applying the network one step at a time, resets included,
+    with the steps stored time-major or one sequence after another."""
     p, data = small
-    cfg = GsppoConfig(**TINY)
+    cfg = GsppoConfig(algo=algo, **TINY)
     env = AssignmentEnv(p, data)
     reset = jax.jit(lambda: jax.vmap(env.reset_state)(jnp.arange(2) % data.num_scenarios))  # jitted: op by op,
     observe = jax.jit(jax.vmap(env.observe))  # these loops took half a minute
@@ -165,9 +167,14 @@ def test_sequence_pass_equals_step_by_step(small):
         h, lg, v = apply(params, h, jax.tree_util.tree_map(lambda x: x[t], seq), resets[t])
         want_l.append(lg)
         want_v.append(v)
-    logits, value = sequence_pass(net, params, h0, seq, resets)  # the pass GSPPO's loss and imitation use
+    logits, value = sequence_pass(net, params, h0, seq, resets)  # the pass imitation uses
     np.testing.assert_allclose(np.asarray(logits), np.asarray(jnp.stack(want_l)), rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(np.asarray(value), np.asarray(jnp.stack(want_v)), rtol=1e-4, atol=1e-4)
+    swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
+    logits_b, value_b = sequence_pass(net, params, h0, jax.tree_util.tree_map(swap, seq), swap(resets),
+                                      time_major=False)  # the pass GSPPO's loss uses
+    np.testing.assert_allclose(np.asarray(swap(logits_b)), np.asarray(logits), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(swap(value_b)), np.asarray(value), rtol=1e-5, atol=1e-5)
 
 
 def test_masked_actions_are_never_sampled(small):

@@ -4,6 +4,7 @@ function that emitted it).
 
     python -m experiments train-profile                       # 1,024 environments, slices by device
     python -m experiments train-profile --num-envs 512 --micro-batch 0
+    python -m experiments train-profile --commit 3281de4 --name train_profile_3281de4   # another commit's code
 
 Prints and writes ``experiments/results/train_profile.json`` and ``.md``: milliseconds per part, the operations
 counted, and the longest operations. Operations of two threads overlap, so the parts add up to more than the
@@ -18,6 +19,7 @@ import gzip
 import json
 import os
 import re
+import subprocess
 import sys
 import tempfile
 import time
@@ -27,6 +29,8 @@ from experiments import common
 def part_of(op_name: str) -> str:
     """The part of the update an operation belongs to, from its op_name: the loops it sits in (rollout and GAE
     one deep; epochs, minibatches and slices deeper) and the function that emitted it."""
+    if not op_name:
+        return "operations XLA left unnamed"
     depth = op_name.count("while/body")
     if "jvp(" in op_name:
         if re.search(r"jvp\(\)\)?/while", op_name):
@@ -41,6 +45,8 @@ def part_of(op_name: str) -> str:
     if depth >= 2:
         return "minibatches: gather, optimizer, sums"
     if depth == 1:
+        if re.search(r"_take|permutation|/transpose$", op_name):
+            return "epochs: shuffling the stored sequences"
         return "rollout: environment, sampling, storing; GAE"
     return "outside the loops: sequences' layout, NPE, diagnostics"
 
@@ -51,18 +57,39 @@ def main(argv=None) -> int:
     ap.add_argument("--micro-batch", type=int, default=None, help="sequences per gradient slice (default: by "
                                                                   "device; 0: one pass)")
     ap.add_argument("--seed", type=int, default=12345, help="seed of the bench set")
+    ap.add_argument("--commit", default=None, help="profile this commit's code (its tracked files exported to a "
+                                                   "temporary folder, this script run there)")
     ap.add_argument("--name", default="train_profile", help="results file stem in experiments/results/")
+    ap.add_argument("--results", default=common.RESULTS, help=argparse.SUPPRESS)
+    ap.add_argument("--code", default="the working tree", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     started = time.perf_counter()
+    if args.commit:
+        from experiments.studies.train_speed import export_tree
+
+        rest = [a for a in (argv if argv is not None else sys.argv[1:])]
+        i = rest.index("--commit")
+        del rest[i:i + 2]
+        with tempfile.TemporaryDirectory(prefix="wta-profile-") as tmp:
+            tree = export_tree(args.commit, os.path.join(tmp, "tree"))
+            env = dict(os.environ, PYTHONPATH=tree)
+            return subprocess.run([sys.executable, os.path.abspath(__file__), *rest, "--results",
+                                   os.path.abspath(args.results), "--code", f"commit {args.commit}"],
+                                  cwd=tree, env=env).returncode
     from wta_jax.bench import _bench_env_data
 
     p, data = _bench_env_data(args.seed)
     import jax
 
     from wta_jax.agents.gsppo import GsppoConfig, make_parts
-    from wta_jax.agents.microbatch import per_slice
 
-    cfg = GsppoConfig(num_envs=args.num_envs, updates=2, micro_batch=args.micro_batch)
+    try:
+        from wta_jax.agents.microbatch import per_slice
+    except ImportError:  # code from before the slicing: one pass
+        def per_slice(_):
+            return 0
+    slicing = {} if args.micro_batch is None else {"micro_batch": args.micro_batch}
+    cfg = GsppoConfig(num_envs=args.num_envs, updates=2, **slicing)
     init, update = make_parts(cfg, p)
     runner = jax.jit(init)(jax.random.PRNGKey(0), data)
     step = jax.jit(update)
@@ -101,11 +128,19 @@ def main(argv=None) -> int:
     total = sum(per_part.values())
     rows = [{"part": k, "ms": v, "share": v / total, "operations": count[k]} for k, v in per_part.most_common()]
     top = [{"operation": k[0], "op_name": k[1], "ms": v} for k, v in per_op.most_common(15)]
-    per = per_slice(cfg.micro_batch)
-    slices = f"{per} sequences" if per else "one pass"
-    lines = [f"# Where one GSPPO update spends its time\n\n`{common.command('train-profile', argv)}`: "
-             f"{args.num_envs:,} environments, gradient slices of "
-             f"{slices}; an update takes "
+    per = per_slice(getattr(cfg, "micro_batch", 0))
+    slices = f"slices of {per} sequences" if per else "one pass"
+    shown = [a for a in (argv if argv is not None else sys.argv[1:])]
+    for flag in ("--results", "--code"):  # the child's own arguments: not what a user types
+        if flag in shown:
+            i = shown.index(flag)
+            del shown[i:i + 2]
+    if args.code != "the working tree":
+        shown = ["--commit", args.code.split()[-1], *shown]
+    command = common.command("train-profile", shown)
+    lines = [f"# Where one GSPPO update spends its time\n\n`{command}`: the code of {args.code}, "
+             f"{args.num_envs:,} environments, each minibatch's gradient "
+             f"in {slices}; an update takes "
              f"{wall * 1e3:,.0f} ms untraced (the best of 3); in the traced one its operations took {total:,.0f} "
              f"ms on two threads (each operation's time includes the tracer's cost, which weighs most on the "
              f"smallest).\n",
@@ -113,7 +148,7 @@ def main(argv=None) -> int:
     lines += [f"| {r['part']} | {r['ms']:,.0f} | {100 * r['share']:.1f} % | {r['operations']:,} |" for r in rows]
     lines += ["", "The longest operations:", "", "| ms | operation | from |", "| --- | --- | --- |"]
     lines += [f"| {t['ms']:,.1f} | `{t['operation']}` | `{t['op_name']}` |" for t in top]
-    common.write_result(common.RESULTS, args.name, {"command": common.command("train-profile", argv),
+    common.write_result(args.results, args.name, {"command": command, "code": args.code,
                                                     "num_envs": args.num_envs, "micro_batch": per,
                                                     "wall_ms": wall * 1e3, "parts": rows, "longest": top},
                         "\n".join(lines), started)

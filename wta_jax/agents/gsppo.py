@@ -70,7 +70,7 @@ class GsppoConfig(CommonConfig):
     micro_batch: int | None = _f(None, "sequences per slice of a minibatch's gradient (the same gradient, summed "
                                        "a slice at a time so that a slice's activations stay in cache: "
                                        "wta_jax.agents.microbatch); 0: the whole minibatch at once; default: "
-                                       "16 on a CPU, 0 on an accelerator", low=0)
+                                       "16 on one CPU device, else 0", low=0)
     layer_norm: bool = _f(False, "layer normalisation before every ReLU of the network (not inside the GRU)")
     imitation_coef: float = _f(0.0, "weight of a behaviour-cloning term beside the PPO loss: the cross-entropy of "
                                     "the training sets' exact plans' actions (solved once and cached beside each "

@@ -1,11 +1,12 @@
 """Gradients summed over micro-batches: the same gradient as one pass over the whole batch, computed a slice at
 a time so that a slice's activations stay in the processor's cache.
 
-On a CPU, the PPO loss is bound by memory traffic, not arithmetic: every minibatch of 512 sequences x 14 steps
-holds per-option activations of ``[7,168 x 4 x 20, 32]`` floats (73 MB), and each elementwise pass of the forward
-and backward reads and writes all of it. Scanning over slices of 16 sequences keeps each slice's activations
-(~2 MB) in cache; ``python -m experiments train-speed`` measures what that buys (docs/measurements.md). On an
-accelerator the default is one pass over the whole batch (a GPU's parallelism wants it; not measured yet).
+On a CPU, the PPO loss is bound by memory traffic, not arithmetic: at 1,024 environments on s1 (4 targets x 20
+paths) a minibatch of 512 sequences x 14 steps holds per-option activations of ``[7,168 x 80, 32]`` floats
+(73 MB), and each elementwise pass of the forward and backward reads and writes all of it. Scanning over slices
+of 16 sequences keeps each slice's activations (~2 MB) in cache; ``python -m experiments train-speed`` measures what that buys (docs/measurements.md). On an
+accelerator, or with the batch spread over several devices (a slice would sit on some of them only), the
+default is one pass over the whole batch (not measured yet).
 
 Example:
     >>> grads, sums = summed_grad(loss_sum, params, batch, parts=4)  # doctest: +SKIP
@@ -17,14 +18,14 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 
-CPU_SEQUENCES = 16  # sequences per slice on a CPU (docs/measurements.md, "Training")
+CPU_SEQUENCES = 16  # sequences per slice on one CPU device (on this 2-core CPU 8 and 32 were no faster, 4 slower)
 
 
 def per_slice(sequences: int | None) -> int:
-    """A configured slice size, ``None`` resolved by device: :data:`CPU_SEQUENCES` on a CPU, 0 (no slicing)
-    elsewhere."""
+    """A configured slice size, ``None`` resolved by device: :data:`CPU_SEQUENCES` on a single CPU device, 0
+    (no slicing) elsewhere."""
     if sequences is None:
-        return CPU_SEQUENCES if jax.default_backend() == "cpu" else 0
+        return CPU_SEQUENCES if jax.default_backend() == "cpu" and jax.local_device_count() == 1 else 0
     return sequences
 
 

@@ -41,7 +41,8 @@ NEG_INF = -1e9
 def masked_max(x: chex.Array, mask: chex.Array, axes: tuple[int, ...]) -> chex.Array:
     """``x``'s maximum over ``axes`` among the entries where ``mask`` (broadcast against ``x``), ``-inf`` where
     none is. Its gradient is JAX's own (shared equally among tied entries), computed in one pass over ``x``
-    instead of JAX's several: on a CPU the pooling over options is bound by memory traffic."""
+    instead of JAX's several: on a CPU the pooling over options is bound by memory traffic. (A custom VJP:
+    reverse mode only; ``jax.jvp`` through the network is not supported.)"""
     return jnp.where(mask, x, -jnp.inf).max(axis=axes)
 
 
@@ -207,8 +208,8 @@ def sequence_pass(net: "ActorCritic", params, h0: chex.Array, obs: Observation, 
 
 
 def gru_sequence(gru: dict, h0: chex.Array, x: chex.Array, reset: chex.Array) -> chex.Array:
-    """The EHR's states ``[T, B, H]`` along inputs ``x [T, B, H]`` from ``h0 [B, H]``, the state zeroed where
-    ``reset [T, B]``: flax's ``GRUCell`` (parameters ``gru``: ``ir iz in hr hz hn``) step by step, with the
+    """The EHR's states ``[T, B..., H]`` along inputs ``x [T, B..., H]`` from ``h0 [B..., H]``, the state zeroed
+    where ``reset [T, B...]``: flax's ``GRUCell`` (parameters ``gru``: ``ir iz in hr hz hn``) step by step, with the
     input projections of all steps done before the scan in one matrix product and the three recurrent ones
     fused into one, so that each step is one small product and a few elementwise operations."""
     H = h0.shape[-1]
@@ -220,11 +221,11 @@ def gru_sequence(gru: dict, h0: chex.Array, x: chex.Array, reset: chex.Array) ->
 
     def step(h, inp):
         x_t, start = inp
-        h = jnp.where(start[:, None], 0.0, h)
+        h = jnp.where(start[..., None], 0.0, h)
         hh = h @ w_h + b_h
-        r = jax.nn.sigmoid(x_t[:, :H] + hh[:, :H])
-        z = jax.nn.sigmoid(x_t[:, H:2 * H] + hh[:, H:2 * H])
-        n = jnp.tanh(x_t[:, 2 * H:] + r * hh[:, 2 * H:])
+        r = jax.nn.sigmoid(x_t[..., :H] + hh[..., :H])
+        z = jax.nn.sigmoid(x_t[..., H:2 * H] + hh[..., H:2 * H])
+        n = jnp.tanh(x_t[..., 2 * H:] + r * hh[..., 2 * H:])
         h = (1.0 - z) * n + z * h
         return h, h
 
