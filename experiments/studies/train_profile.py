@@ -51,6 +51,16 @@ def part_of(op_name: str) -> str:
     return "outside the loops: sequences' layout, NPE, diagnostics"
 
 
+def without(args, *flags: str) -> list[str]:
+    """``args`` less each of ``flags`` and the value after it."""
+    out = list(args)
+    for flag in flags:
+        if flag in out:
+            i = out.index(flag)
+            del out[i:i + 2]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments train-profile", description=__doc__.splitlines()[0])
     ap.add_argument("--num-envs", type=int, default=1024, help="environments stepped in parallel")
@@ -67,9 +77,7 @@ def main(argv=None) -> int:
     if args.commit:
         from experiments.studies.train_speed import export_tree
 
-        rest = [a for a in (argv if argv is not None else sys.argv[1:])]
-        i = rest.index("--commit")
-        del rest[i:i + 2]
+        rest = without(argv if argv is not None else sys.argv[1:], "--commit")
         with tempfile.TemporaryDirectory(prefix="wta-profile-") as tmp:
             tree = export_tree(args.commit, os.path.join(tmp, "tree"))
             env = dict(os.environ, PYTHONPATH=tree)
@@ -130,11 +138,7 @@ def main(argv=None) -> int:
     top = [{"operation": k[0], "op_name": k[1], "ms": v} for k, v in per_op.most_common(15)]
     per = per_slice(getattr(cfg, "micro_batch", 0))
     slices = f"slices of {per} sequences" if per else "one pass"
-    shown = [a for a in (argv if argv is not None else sys.argv[1:])]
-    for flag in ("--results", "--code"):  # the child's own arguments: not what a user types
-        if flag in shown:
-            i = shown.index(flag)
-            del shown[i:i + 2]
+    shown = without(argv if argv is not None else sys.argv[1:], "--results", "--code")  # the child's own
     if args.code != "the working tree":
         shown = ["--commit", args.code.split()[-1], *shown]
     command = common.command("train-profile", shown)

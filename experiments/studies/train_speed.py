@@ -43,9 +43,7 @@ def export_tree(rev: str, folder: str) -> str:
 
 
 def describe(rev: str | None) -> str:
-    args = ["git", "-C", common.ROOT, "describe", "--always", "--dirty"] + ([rev] if rev else [])
-    if rev:
-        args.remove("--dirty")
+    args = ["git", "-C", common.ROOT, "describe", "--always", *([rev] if rev else ["--dirty"])]
     return subprocess.run(args, check=True, capture_output=True, text=True).stdout.strip()
 
 

@@ -213,8 +213,8 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
     def loss_sums(params, seq: Transition, adv, targets, ent_coef, count):
         """The PPO loss of sequences ``[b, seq_len]`` (batch-major) as its share of a minibatch of ``count``
         samples (its terms summed over these samples, divided by ``count``: the minibatch's loss is the sum of
-        its slices'),
-        the GRU re-run from each sequence's stored start state; ``adv`` already normalised over the minibatch.
+        its slices'), the GRU re-run from each sequence's stored start state; ``adv`` already normalised over
+        the minibatch.
         Aux: the sums of the actor and critic losses, the entropy and the approximate KL."""
 
         # Only the GRU is sequential: embeddings and heads run on all seq_len x b steps at once.

@@ -4,9 +4,10 @@ a time so that a slice's activations stay in the processor's cache.
 On a CPU, the PPO loss is bound by memory traffic, not arithmetic: at 1,024 environments on s1 (4 targets x 20
 paths) a minibatch of 512 sequences x 14 steps holds per-option activations of ``[7,168 x 80, 32]`` floats
 (73 MB), and each elementwise pass of the forward and backward reads and writes all of it. Scanning over slices
-of 16 sequences keeps each slice's activations (~2 MB) in cache; ``python -m experiments train-speed`` measures what that buys (docs/measurements.md). On an
-accelerator, or with the batch spread over several devices (a slice would sit on some of them only), the
-default is one pass over the whole batch (not measured yet).
+of 16 sequences keeps each slice's activations (~2 MB) in cache; ``python -m experiments train-speed``
+measures what that buys (docs/measurements.md). On an accelerator, or with the batch spread over several
+devices (a slice would sit on some of them only), the default is one pass over the whole batch (not measured
+yet).
 
 Example:
     >>> grads, sums = summed_grad(loss_sum, params, batch, parts=4)  # doctest: +SKIP

@@ -42,11 +42,12 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         res = bench.bench_plan(cfg.seed, policy_file=cfg.policy)
     elif cfg.what == "diagnostics":
         res = bench.bench_diagnostics(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,))
-    elif cfg.algo == "gsppo":
-        res = bench.bench_train(cfg.seed, **({"env_counts": cfg.num_envs} if cfg.num_envs else {}), plan=cfg.plan)
     else:
-        res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,),
-                                **({"env_counts": cfg.num_envs} if cfg.num_envs else {}))
+        counts = {"env_counts": cfg.num_envs} if cfg.num_envs else {}
+        if cfg.algo == "gsppo":
+            res = bench.bench_train(cfg.seed, **counts, plan=cfg.plan)
+        else:
+            res = bench.bench_algos(cfg.seed, ALGOS if cfg.algo == "all" else (cfg.algo,), **counts)
     if cfg.json_out:
         atomic_write_text(cfg.json_out, json.dumps(res, indent=2) + "\n")
     return 0
