@@ -25,12 +25,14 @@ from wta_jax.params import Params
 
 
 def _f(default, help: str = "", choices=None, low: float | None = None, above: float | None = None,
-       high: float | None = None, aliases: tuple[str, ...] = ()):
+       high: float | None = None, aliases: tuple[str, ...] = (), repeat: bool = False):
     """A config field with its ``--help`` text (and choices), read by :func:`add_config_args`; ``low`` (at
     least), ``above`` (more than) and ``high`` (at most) bound a number, checked by :func:`check_bounds`
-    before any work; ``aliases``: other spellings of the option (earlier names that keep working)."""
+    before any work; ``aliases``: other spellings of the option (earlier names that keep working); ``repeat``: a
+    tuple option given several times collects every value (``--grid a=1,2 --grid b=3``)."""
     return dataclasses.field(default=default, metadata={"help": help, "choices": choices, "low": low,
-                                                        "above": above, "high": high, "aliases": aliases})
+                                                        "above": above, "high": high, "aliases": aliases,
+                                                        "repeat": repeat})
 
 
 def check_bounds(cfg: Any) -> None:
@@ -81,7 +83,9 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, skip: Sequence[s
                                 help=helptext)
         elif typing.get_origin(tp) is tuple:
             inner = typing.get_args(tp)[0]
-            parser.add_argument(*opt, dest=f.name, type=inner, nargs="+", default=default, help=helptext)
+            repeat = {"action": "extend", "default": list(default)} if f.metadata.get("repeat") else {}
+            parser.add_argument(*opt, dest=f.name, type=inner, nargs="+", help=helptext,
+                                **{"default": default, **repeat})
         else:
             parser.add_argument(*opt, dest=f.name, type=tp, default=default, help=helptext,
                                 choices=f.metadata.get("choices"))

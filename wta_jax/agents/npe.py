@@ -22,7 +22,7 @@ def npe(params, fresh, betas: Mapping[str, float], scale: float | jax.Array = 1.
     (a traced scale lets one program vmap over NPE strengths; ``scale = 0`` is the identity, exactly)."""
     inner = dict(params["params"])
     for group, beta in betas.items():
-        if beta == 0.0:
+        if isinstance(beta, (int, float)) and beta == 0.0:  # a traced beta (wta sweep) always blends
             continue
         b = beta * scale
         inner[group] = jax.tree_util.tree_map(lambda p, f: (1.0 - b) * p + b * f, inner[group],

@@ -18,6 +18,7 @@ from wta_jax.config import add_config_args, add_param_args, add_union_config_arg
 COMMANDS: dict[str, tuple[str, str]] = {
     "prep": ("prep", "draw scenarios on a map and compute their path tensors"),
     "train": ("train", "train GSPPO, an ablation or an RL baseline on scenario sets"),
+    "sweep": ("sweep", "train a grid of training options x seeds as one program; a folder and a score per cell"),
     "plan": ("plan", "plan a scenario set with a trained policy (greedy, sampled, multi-start, polished)"),
     "assign": ("assign", "plan a user's own forces on a map: plan.json, plan.geojson, plan.png, plan.md"),
     "solve": ("solve", "plan a scenario set with a solver: exact, ga, greedy, ils, local or random"),

@@ -9,6 +9,7 @@ the same state as an uninterrupted one.
 """
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import functools
@@ -93,35 +94,90 @@ def shard_runner(runner, seeds_axis: bool):
     return type(runner)(**out)
 
 
-@functools.lru_cache(maxsize=8)
-def programs(cfg: CommonConfig, params_model: Params, chunk: int):
-    """The jitted ``init`` and ``chunk`` programs of a config (vmapped over seeds), made once per process:
-    an interrupted run resumed in the same process, or a sweep that repeats a config, compiles nothing anew."""
-    init, update = registry.get(cfg.algo).make_parts(cfg, params_model)
+def with_values(cfg: CommonConfig, values: dict) -> CommonConfig:
+    """``cfg`` with the fields of ``values`` set to them as they are (traced arrays included): the copy skips the
+    config's checks, which compare Python numbers (the values were checked as numbers before they were traced)."""
+    out = copy.copy(cfg)
+    for name, value in values.items():
+        object.__setattr__(out, name, value)
+    return out
 
-    def run_chunk(runner, data):
+
+@functools.lru_cache(maxsize=8)
+def programs(cfg: CommonConfig, params_model: Params, chunk: int, traced: tuple[str, ...] = ()):
+    """The jitted ``init`` and ``chunk`` programs of a config (vmapped over runs), made once per process:
+    an interrupted run resumed in the same process, or a sweep that repeats a config, compiles nothing anew.
+
+    ``traced``: fields of ``cfg`` that are inputs of the programs rather than constants, one value a run
+    (``values``, a dict of ``[runs]`` arrays, their first argument): one program trains every run of a
+    hyperparameter grid (``wta sweep``). Without them the programs take ``(keys, data)`` and ``(runner, data)``."""
+    algorithm = registry.get(cfg.algo)
+
+    def parts(values):
+        return algorithm.make_parts(with_values(cfg, values) if traced else cfg, params_model)
+
+    def init(values, key, data):
+        return parts(values)[0](key, data)
+
+    def run_chunk(values, runner, data):
+        update = parts(values)[1]
         return jax.lax.scan(lambda r, _: update(r, data), runner, None, chunk)
 
-    return jax.jit(jax.vmap(init, (0, None))), jax.jit(jax.vmap(run_chunk, (0, None)))
+    if not traced:
+        return (jax.jit(jax.vmap(lambda key, data: init({}, key, data), (0, None))),
+                jax.jit(jax.vmap(lambda runner, data: run_chunk({}, runner, data), (0, None))))
+    return jax.jit(jax.vmap(init, (0, 0, None))), jax.jit(jax.vmap(run_chunk, (0, 0, None)))
+
+
+def traceable(cfg: CommonConfig, params_model: Params, data: EnvData, names: tuple[str, ...]) -> tuple[str, ...]:
+    """Those of the float fields ``names`` that the update's program can take as inputs: a field the
+    algorithm's Python code branches on (``if cfg.imitation_coef > 0``) cannot be traced and is left out (a
+    sweep compiles one program per value of it). Traces the programs (``jax.eval_shape``), compiles nothing."""
+    def ok(fields: tuple[str, ...]) -> bool:
+        init, run_chunk = programs.__wrapped__(cfg, params_model, 1, fields)
+        values = {n: jnp.full((1,), getattr(cfg, n), jnp.float32) for n in fields}
+        keys = jax.random.split(jax.random.PRNGKey(0), 1)
+        try:
+            runner = jax.eval_shape(init, values, keys, data)
+            jax.eval_shape(run_chunk, values, runner, data)
+        except (jax.errors.ConcretizationTypeError, jax.errors.TracerBoolConversionError,
+                jax.errors.TracerIntegerConversionError):
+            return False
+        return True
+
+    names = tuple(names)
+    if not names or ok(names):
+        return names
+    return tuple(n for n in names if ok((n,)))
 
 
 class Trainer:
-    """Train ``seeds`` independent runs of one config on one set, in one compiled program."""
+    """Train ``seeds`` independent runs of one config on one set, in one compiled program; with ``values``
+    (field -> one value a cell), ``seeds`` runs of each cell of a grid, cell after cell along the runs' axis
+    (run ``c * seeds + k``: cell ``c``, seed ``k``; every cell's seeds start from the keys of a plain run)."""
 
     def __init__(self, cfg: CommonConfig, params_model: Params, data: EnvData, seeds: int = 1, seed: int = 0,
-                 chunk: int = 10):
+                 chunk: int = 10, values: dict[str, tuple[float, ...]] | None = None):
         if cfg.num_envs % len(jax.devices()):
             raise ValueError(f"num_envs {cfg.num_envs} must be a multiple of the {len(jax.devices())} devices")
         self.cfg, self.p, self.data, self.seeds, self.seed = cfg, params_model, data, seeds, seed
         self.chunk = max(1, min(chunk, cfg.updates))
-        self._init, self._chunk = programs(cfg, params_model, self.chunk)
+        values = dict(values or {})
+        self.cells = len(next(iter(values.values()))) if values else 1
+        self.runs = self.cells * seeds
+        # One value a run, as the programs take them: each cell's value repeated for its seeds.
+        self.values = {k: jnp.repeat(jnp.asarray(v, jnp.float32), seeds) for k, v in sorted(values.items())}
+        self._init, self._chunk = programs(cfg, params_model, self.chunk, tuple(self.values))
+
+    def _args(self):
+        return (self.values,) if self.values else ()
 
     def init(self):
-        keys = jax.random.split(jax.random.PRNGKey(self.seed), self.seeds)
-        return shard_runner(self._init(keys, self.data), seeds_axis=True)
+        keys = jnp.tile(jax.random.split(jax.random.PRNGKey(self.seed), self.seeds), (self.cells, 1))
+        return shard_runner(self._init(*self._args(), keys, self.data), seeds_axis=True)
 
     def run_chunk(self, runner) -> tuple[object, dict]:
-        return self._chunk(runner, self.data)
+        return self._chunk(*self._args(), runner, self.data)
 
 
 def _normalised(last: list[dict]) -> str:
@@ -251,7 +307,7 @@ def _write_csv(path: str, rows: list[dict], columns: tuple[str, ...]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
-def _read_csv(path: str) -> list[dict]:
+def read_metrics(path: str) -> list[dict]:
     with open(path, encoding="utf-8") as fh:
         # A column a run's older rows lack (written empty on resume by a later version) reads as NaN.
         return [{k: (int(v) if k in INT_COLUMNS else float(v) if v != "" else float("nan")) for k, v in r.items()}
@@ -260,22 +316,32 @@ def _read_csv(path: str) -> list[dict]:
 
 def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, seeds: int = 1, seed: int = 0,
               chunk: int = 10, resume: bool = False, record: dict | None = None, stream=sys.stderr,
-              max_chunks: int | None = None, init_params=None) -> dict:
+              max_chunks: int | None = None, init_params=None, cells: dict[str, tuple[float, ...]] | None = None,
+              cell_folders: tuple[str, ...] = ()) -> dict:
     """Train, checkpoint every ``chunk`` updates, and leave the run's files in ``out``. Returns a summary.
 
     ``max_chunks`` stops after that many chunks in this call, as an interruption would (``--resume`` goes on).
     ``init_params``: the exported parameters every seed starts from (the same network; the optimiser's state
     does not depend on the parameters' values, so it starts afresh as with a new network).
+    ``cells`` (field -> one value a cell; fields :func:`traceable` accepts) trains ``seeds`` runs of every cell in
+    the same program and writes cell ``c``'s run, as a plain run of its config would be written, to
+    ``cell_folders[c]``; ``out`` then keeps the grid's checkpoint, record and metrics (its ``seed`` column is
+    the run: ``c * seeds + k``).
     """
     n_units = data.scen.unit_type.shape[1]
     cfg, chunk = resolve_updates(cfg, n_units, max(1, min(chunk, cfg.updates)))
-    trainer = Trainer(cfg, params_model, data, seeds, seed, chunk)
+    trainer = Trainer(cfg, params_model, data, seeds, seed, chunk, values=cells)
+    runs = trainer.runs
+    if cells and len(cell_folders) != trainer.cells:
+        raise ValueError(f"{trainer.cells} cells need as many folders, got {len(cell_folders)}")
     columns = metric_columns(cfg)
     if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
         raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
     ckpt = os.path.join(out, "ckpt")
     meta = {"train_config": dataclasses.asdict(cfg), "params": params_model.to_dict(), "seeds": seeds,
             "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {})}
+    if cells:
+        meta["cells"] = {k: list(v) for k, v in sorted(cells.items())}
     config_path = os.path.join(out, "config.json")
     rows: list[dict] = []
     done_updates = 0
@@ -290,8 +356,8 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         defaults = json.loads(json.dumps(dataclasses.asdict(type(cfg)(algo=cfg.algo))))
         old["train_config"] = {**{k: defaults[k] for k in defaults if k not in old.get("train_config", {})},
                                **old.get("train_config", {})}
-        for key in ("train_config", "params", "seeds", "seed", "chunk"):
-            if old.get(key) != json.loads(json.dumps(meta[key])):
+        for key in ("train_config", "params", "seeds", "seed", "chunk", "cells"):
+            if old.get(key) != json.loads(json.dumps(meta.get(key))):
                 raise ValueError(f"--resume: the run in {out} was made with another {key}; start a new run instead")
     os.makedirs(out, exist_ok=True)
     runner = trainer.init()
@@ -300,7 +366,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     if resume:
         runner, step = restore_latest(ckpt, runner, stream)
         done_updates = step
-        rows = [r for r in _read_csv(os.path.join(out, "metrics.csv")) if r["update"] <= step]
+        rows = [r for r in read_metrics(os.path.join(out, "metrics.csv")) if r["update"] <= step]
         elapsed = old.get("elapsed", {})
         if elapsed.get("update") == step:
             before = elapsed["seconds"]
@@ -309,7 +375,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         meta["resumed_at"] = old.get("resumed_at", []) + [step]
         print(f"resumed {out} at update {step}", file=stream)
     atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
-    steps_per_update = cfg.env_steps_per_update(n_units) * seeds
+    steps_per_update = cfg.env_steps_per_update(n_units) * runs
     t_start = time.perf_counter()
     t_compile = None
     chunks_run = 0
@@ -331,7 +397,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
             t_compile = dt
         done_updates += trainer.chunk
         chunks_run += 1
-        new = _rows(metrics, seeds, columns)
+        new = _rows(metrics, runs, columns)
         rows.extend(new)
         save_checkpoint(ckpt, done_updates, runner)
         _write_csv(os.path.join(out, "metrics.csv"), rows, columns)
@@ -347,8 +413,41 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
               f"{columns[len(BASE_COLUMNS)]} "
               f"{np.mean([r[columns[len(BASE_COLUMNS)]] for r in last]):.3g} | ETA {left / 60:.1f} min", file=stream,
               flush=True)
+    seconds = before + time.perf_counter() - t_start
+    if not cells:
+        summary = finish_run(cfg, out, rows, runner.params, seeds, seed, record)
+    else:  # each cell's run in its folder, as a plain run of the cell's config writes it
+        summary = {"cells": []}
+        for c, folder in enumerate(cell_folders):
+            cell_cfg = dataclasses.replace(cfg, **{k: v[c] for k, v in cells.items()})
+            own = [{**r, "seed": r["seed"] - c * seeds} for r in rows if r["seed"] // seeds == c]
+            params_c = jax.tree_util.tree_map(lambda x, c=c: x[c * seeds:(c + 1) * seeds], runner.params)
+            os.makedirs(folder, exist_ok=True)
+            _write_csv(os.path.join(folder, "metrics.csv"), own, columns)
+            cell_record = {**(record or {}), "grid": os.path.abspath(out), "cell": c}
+            cell = finish_run(cell_cfg, folder, own, params_c, seeds, seed, cell_record)
+            cell_meta = {**meta, "train_config": dataclasses.asdict(cell_cfg), **cell_record,
+                         "summary": {**cell, "seconds": seconds, "first_chunk_seconds": t_compile,
+                                     "shared_with_cells": trainer.cells}}
+            cell_meta.pop("cells", None)
+            cell_meta.pop("elapsed", None)
+            atomic_write_text(os.path.join(folder, "config.json"), json.dumps(cell_meta, indent=2) + "\n")
+            summary["cells"].append(cell)
+    summary.update({"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update // runs),
+                    "seconds": seconds, "first_chunk_seconds": t_compile})
+    meta["summary"] = summary
+    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+    return summary
+
+
+def finish_run(cfg: CommonConfig, out: str, rows: list[dict], params, seeds: int, seed: int,
+               record: dict | None) -> dict:
+    """A finished run's learning curve and diagnostics (seed 0) and its exports: ``params_seed{k}.msgpack`` of
+    every seed and ``params.msgpack``, the seed with the lowest final J over the last tenth of the updates
+    (``params``: ``[seeds, ...]`` leaves). Returns ``best_seed`` and every seed's ``final_J_last_tenth``."""
     from wta_jax.render import render_curves, render_diagnostics
 
+    columns = metric_columns(cfg)
     seed0 = [r for r in rows if r["seed"] == 0]
     known = any(np.isfinite(r.get("normalised_reward", np.nan)) for r in seed0)  # the set holds optima
     render_curves(seed0, os.path.join(out, "learning_curve.png"),
@@ -357,20 +456,14 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     if "dormant_unit" in columns:
         render_diagnostics(seed0, os.path.join(out, "diagnostics.png"),
                            title=f"{cfg.algo}: plasticity diagnostics (seed 0 of {seeds})")
-    # Export every seed; params.msgpack is the seed with the lowest final J over the last tenth of the updates.
     tail = max(1, cfg.updates // 10)
-    score = [np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail])
+    score = [float(np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail]))
              for s in range(seeds)]
     best = int(np.argmin(score))
     for s in range(seeds):
-        params_s = jax.tree_util.tree_map(lambda x: x[s], runner.params)
+        params_s = jax.tree_util.tree_map(lambda x: x[s], params)
         extra = {"seed_index": s, "seed": seed, **(record or {})}
         export_policy(os.path.join(out, f"params_seed{s}.msgpack"), cfg, params_s, extra)
         if s == best:
             export_policy(os.path.join(out, "params.msgpack"), cfg, params_s, extra)
-    summary = {"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update // seeds),
-               "seconds": before + time.perf_counter() - t_start, "first_chunk_seconds": t_compile, "best_seed": best,
-               "final_J_last_tenth": score}
-    meta["summary"] = summary
-    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
-    return summary
+    return {"best_seed": best, "final_J_last_tenth": score}
