@@ -41,6 +41,7 @@ STUDIES = {
     "train-profile": ("experiments.studies.train_profile", (), "where one GSPPO update spends its time"),
     "city-maps": ("experiments.studies.city_maps", (), "load_map and wta assign on every map, all-pairs paths "
                                                        "cached or recomputed"),
+    "gpu-check": ("experiments.studies.gpu_check", (), "the GPU figures in one call (experiments/gpu_check.sh)"),
 }
 COMMANDS = {**PAPER, **STUDIES}
 ALL = ("curves", "ablation", "table3", "timing", "weights", "plasticity")  # what `all` runs, then `report`

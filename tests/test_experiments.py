@@ -351,7 +351,7 @@ def test_the_runner_names_every_experiment(capsys):
     assert list(runner.PAPER) == ["curves", "ablation", "table3", "timing", "weights", "plasticity", "report"]
     assert list(runner.STUDIES) == ["baselines", "tune-baselines", "anytime", "certify", "imitation",
                                     "policy-sizes", "best-of-64", "evaluate-policy", "gym-speed", "train-speed",
-                                    "train-profile", "city-maps"]
+                                    "train-profile", "city-maps", "gpu-check"]
     for name, (module, first, _) in runner.COMMANDS.items():
         assert callable(importlib.import_module(module).main), name
     assert runner.COMMANDS["ablation"][:2] == ("experiments.paper.curves", ("--figure", "ablation"))

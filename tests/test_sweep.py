@@ -78,7 +78,7 @@ def test_a_cell_of_a_one_program_sweep_equals_a_plain_training_run(zug_set, tmp_
     set_path = str(tmp_path / "set.npz")
     write_set(set_path, zug_set)
     tiny = [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
-    common = ["--set", set_path, "--seeds", "2", "--updates", "4", "--chunk", "2", *tiny]
+    common = ["--set", set_path, "--seeds", "2", "--updates", "4", "--chunk", "2", "--no-diagnostics", *tiny]
     out = tmp_path / "sweep"
     assert main(["sweep", *common, "--grid", "lr-start=1e-3,3e-3", "--grid", "npe-encoder=0,1e-3",
                  "--validation", set_path, "--out", str(out)]) == 0
@@ -114,6 +114,25 @@ def test_a_cell_of_a_one_program_sweep_equals_a_plain_training_run(zug_set, tmp_
                  "--validation-count", "0", "--out", str(out)]) == 0
     assert "already trained" in capsys.readouterr().out
     assert os.path.exists(out / "summary.png")
+    # ... but never cells trained with other options.
+    assert main(["sweep", *common, "--grid", "lr-start=1e-3,3e-3", "--grid", "npe-encoder=0,1e-3", "--lr-end",
+                 "2e-4", "--validation-count", "0", "--out", str(out)]) == 2
+    assert "was trained with another --lr-end" in capsys.readouterr().err
+
+
+def test_divergences_name_every_run_that_went_non_finite():
+    """A grid's runs are independent: every non-finite run is named (its loss, or its parameters), not only the
+    first, and a plain run's message names its first."""
+    import jax.numpy as jnp
+
+    from wta_jax.training.driver import divergence, divergences
+
+    metrics = {"update": np.array([[1, 2]] * 3), "value_loss": np.array([[0.1, 0.2], [0.1, np.nan], [0.3, 0.1]])}
+    params = {"w": jnp.array([[1.0, 2.0], [1.0, 1.0], [jnp.inf, 0.0]])}
+    bad = divergences(metrics, params, ("value_loss",))
+    assert bad == {1: "value_loss is nan at update 2 of {run}", 2: "the parameters of {run} are non-finite after update 2"}
+    assert divergence(metrics, params, ("value_loss",)) == "value_loss is nan at update 2 of seed 1"
+    assert divergences({"update": np.ones((1, 1))}, {"w": jnp.ones((1, 3))}, ("value_loss",)) == {}
 
 
 def test_a_float_the_code_branches_on_is_not_traced(zug_env):

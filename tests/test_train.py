@@ -1,4 +1,4 @@
-"""GSPPO training: learning, NPE, EHR resets, masks, resume, export, variants, sharding."""
+"""GSPPO training: learning, NPE, EHR resets, masks, resume, export, variants, a seed a device."""
 from __future__ import annotations
 
 import json
@@ -363,24 +363,27 @@ data = stack([random_scenario_arrays(rng, 4, 2, 3) for _ in range(4)])
 p = Params()
 env_data = make_env_data(scenarios_from_set(data), p)
 t = Trainer(GsppoConfig(updates=2, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
-                        hidden=16), p, env_data, seeds=1, chunk=2)
+                        hidden=16), p, env_data, seeds=2, chunk=2)
+assert t.layout == "runs"  # two seeds, two devices: a seed a device
 runner = t.init()
-assert len(runner.h.sharding.device_set) == 2
+for leaf in jax.tree_util.tree_leaves(runner):
+    assert leaf.sharding.spec == jax.sharding.PartitionSpec("d"), leaf.sharding
+    assert [s.data.shape[0] for s in leaf.addressable_shards] == [1, 1]
 runner, m = t.run_chunk(runner)
-assert m["value_loss"].shape == (1, 2) and np.isfinite(np.asarray(m["value_loss"])).all()
-assert np.isfinite(np.asarray(m["actor_loss"])).all()
+assert all(x.sharding.spec == jax.sharding.PartitionSpec("d") for x in jax.tree_util.tree_leaves(runner.params))
+assert m["value_loss"].shape == (2, 2) and np.isfinite(m["value_loss"]).all() and np.isfinite(m["actor_loss"]).all()
 print("OK", runner.h.shape)
 """
 
 
 @pytest.mark.slow
-def test_two_cpu_devices_shard_the_env_batch():
+def test_two_cpu_devices_train_a_seed_each():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     here = os.path.dirname(os.path.abspath(__file__))
     out = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, here], env=env, capture_output=True, text=True,
                          timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "OK (1, 16, 16)" in out.stdout
+    assert "OK (2, 16, 16)" in out.stdout
 
 
 def test_shipped_default_policy_loads_and_plans_legal_assignments(small):

@@ -178,6 +178,28 @@ def matmul_rate(n: int = 2048) -> float:
     return 2.0 * n ** 3 / _timeit(f, a, repeat=5)
 
 
+def time_training(cfg, p, data, seed: int, updates: int, repeats: int):
+    """``(runner, first, times)``: a :class:`~wta_jax.training.driver.Trainer` of ``cfg`` (one seed) run for a
+    compiled first chunk of ``updates`` updates (``first`` seconds, compiling mostly), then ``repeats`` timed
+    chunks (``times``, seconds each)."""
+    import jax
+
+    from wta_jax.training.driver import Trainer
+
+    trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
+    t0 = time.perf_counter()
+    runner, m = trainer.run_chunk(trainer.init())
+    jax.block_until_ready(runner)
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):  # the CPU's speed wanders; callers take the best
+        t1 = time.perf_counter()
+        runner, m = trainer.run_chunk(runner)
+        jax.block_until_ready(runner)
+        times.append(time.perf_counter() - t1)
+    return runner, first, times
+
+
 def _bench_env_data(seed: int):
     """``(params, EnvData)`` of the 100-scenario s1 bench set (the set is built before JAX starts: forked
     workers)."""
@@ -198,7 +220,6 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
     p, data = _bench_env_data(seed)
     import jax
 
-    from wta_jax.training.driver import Trainer
     from wta_jax.agents.gsppo import GsppoConfig
 
     rate = matmul_rate()
@@ -206,18 +227,7 @@ def bench_train(seed: int, env_counts=(64, 256, 1024, 4096), updates: int = 2, r
     print(f"float32 matmul rate: {rate / 1e9:.1f} GFLOP/s ({jax.devices()[0]})")
     for e in env_counts:
         cfg = GsppoConfig(num_envs=e, updates=updates)
-        trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
-        t0 = time.perf_counter()
-        runner = trainer.init()
-        runner, m = trainer.run_chunk(runner)
-        jax.block_until_ready(m)
-        first = time.perf_counter() - t0
-        times = []
-        for _ in range(repeats):  # this CPU's speed wanders; the best of a few timed chunks
-            t1 = time.perf_counter()
-            runner, m = trainer.run_chunk(runner)
-            jax.block_until_ready(m)
-            times.append(time.perf_counter() - t1)
+        runner, first, times = time_training(cfg, p, data, seed, updates, repeats)
         sec = min(times)
         steps = cfg.num_steps * e * updates
         per_step = network_flops_per_env_step(cfg, runner, e)
@@ -245,7 +255,6 @@ def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repe
 
     from wta_jax.agents.replay import ReplayConfig
     from wta_jax.agents.registry import config_class
-    from wta_jax.training.driver import Trainer
 
     n_units = int(data.scen.unit_type.shape[1])
     out = {"device": str(jax.devices()[0]), "runs": []}
@@ -256,17 +265,7 @@ def bench_algos(seed: int, algos, env_counts=(256, 1024), updates: int = 2, repe
             off = isinstance(cfg, ReplayConfig)
             if off:
                 cfg = dataclasses.replace(cfg, learning_starts=0)
-            trainer = Trainer(cfg, p, data, seeds=1, seed=seed, chunk=updates)
-            t0 = time.perf_counter()
-            runner, m = trainer.run_chunk(trainer.init())
-            jax.block_until_ready(m)
-            first = time.perf_counter() - t0
-            times = []
-            for _ in range(repeats):
-                t1 = time.perf_counter()
-                runner, m = trainer.run_chunk(runner)
-                jax.block_until_ready(m)
-                times.append(time.perf_counter() - t1)
+            _, first, times = time_training(cfg, p, data, seed, updates, repeats)
             sec = min(times)
             per_update = cfg.env_steps_per_update(n_units)
             grads = cfg.grad_steps if off else cfg.update_epochs * cfg.num_minibatches

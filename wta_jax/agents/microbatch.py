@@ -26,7 +26,7 @@ def per_slice(sequences: int | None) -> int:
     """A configured slice size, ``None`` resolved by device: :data:`CPU_SEQUENCES` on a single CPU device, 0
     (no slicing) elsewhere."""
     if sequences is None:
-        return CPU_SEQUENCES if jax.default_backend() == "cpu" and jax.local_device_count() == 1 else 0
+        return CPU_SEQUENCES if jax.default_backend() == "cpu" and jax.device_count() == 1 else 0
     return sequences
 
 

@@ -49,9 +49,15 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     needs = max(configs, key=lambda c: getattr(c, "imitation_coef", 0.0))
     params, env_data, inputs, init_params = training_inputs(needs, set_paths, cfg.optima, cfg.init)
     record.update(inputs)
-    floats = tuple(n for n in grid if isinstance(getattr(base, n), float))
-    traced = traceable(base, params, env_data, floats)
-    groups = sweep.programs_of(all_cells, traced)
+    traced = tuple(n for n in grid if isinstance(getattr(base, n), float))
+    while True:  # the floats every group's program can take as inputs (a group's values may add branches)
+        groups = sweep.programs_of(all_cells, traced)
+        kept = set(traced)
+        for static, _ in groups:
+            kept &= set(traceable(dataclasses.replace(base, **static), params, env_data, traced))
+        if kept == set(traced):
+            break
+        traced = tuple(n for n in traced if n in kept)
     folders = [os.path.join(cfg.out, sweep.cell_name(i, c)) for i, c in enumerate(all_cells)]
     os.makedirs(cfg.out, exist_ok=True)
     plan = {"algo": base.algo, "grid": {k: list(v) for k, v in grid.items()}, "traced": list(traced),
@@ -64,6 +70,8 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     for g, (static, index) in enumerate(groups):
         cell_folders = tuple(folders[i] for i in index)
         if all(os.path.exists(os.path.join(f, "params.msgpack")) for f in cell_folders):
+            for i in index:
+                sweep.check_trained(folders[i], configs[i], cfg.seeds, cfg.seed, env_data, cfg.chunk)
             print(f"program {g}: cells {index} already trained", flush=True)
             continue
         out = os.path.join(cfg.out, f"program{g}") if traced else cell_folders[0]
@@ -89,9 +97,13 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         venv = make_env_data(scenarios_from_set(vdata), vp)
         scored = (vp, venv, solve("exact", vp, venv))
     for folder in folders:
-        fig = sweep.final_figures(read_metrics(os.path.join(folder, "metrics.csv")), _updates_of(folder), cfg.seeds)
+        with open(os.path.join(folder, "config.json"), encoding="utf-8") as fh:
+            recorded = json.load(fh)
+        diverged = {int(k) for k in recorded.get("diverged", {})}
+        fig = sweep.final_figures(read_metrics(os.path.join(folder, "metrics.csv")),
+                                  int(recorded["train_config"]["updates"]), cfg.seeds, diverged)
         if scored:
-            fig.update(sweep.validation_figures(folder, cfg.seeds, *scored))
+            fig.update(sweep.validation_figures(folder, cfg.seeds, *scored, diverged))
         figures.append(fig)
     rows = sweep.summary_rows(grid, all_cells, folders, figures)
     csv_path, png_path = sweep.write_summary(cfg.out, grid, rows, figures)
@@ -99,8 +111,3 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     print(f"wrote {csv_path}, {png_path} and a folder per cell in {cfg.out}")
     return 0
 
-
-def _updates_of(folder: str) -> int:
-    """The updates a cell's run made (``--env-steps`` sets them from its config)."""
-    with open(os.path.join(folder, "config.json"), encoding="utf-8") as fh:
-        return int(json.load(fh)["train_config"]["updates"])

@@ -44,7 +44,17 @@ class RunConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config(RunConfig):
-    distributed: bool = _f(False, "call jax.distributed.initialize() first (multi-host; configured by env)")
+    distributed: bool = _f(False, "train over several processes (hosts) on JAX's distributed runtime, the "
+                                  "coordinator and this process's place found from the cluster (Slurm, Open "
+                                  "MPI, ...: jax.distributed.initialize()); implied by --coordinator")
+    coordinator: str | None = _f(None, "HOST:PORT of process 0's coordinator: train over --num-processes "
+                                       "processes, each started with the same options and its --process-id "
+                                       "(docs/design.md, 'Past one machine')")
+    num_processes: int | None = _f(None, "processes of a --coordinator run", low=1)
+    process_id: int | None = _f(None, "this process's index in a --coordinator run (0 writes the run's files)",
+                                low=0)
+    max_chunks: int | None = _f(None, "stop after this many chunks in this call, checkpointed (a job with a time "
+                                      "limit; --resume goes on)", low=1)
     calibrate: bool = _f(True, "after a stochastic policy's training on sets prepared here, pick its sampling "
                                "temperature on 64 validation scenarios drawn like the first "
                                "family's set (seed --set-seed + 100003) and store it in params.msgpack "
@@ -81,10 +91,42 @@ def training_sets(cfg: RunConfig, validation_count: int) -> tuple[list[str], dic
     return set_paths, record, validation
 
 
+def check_processes(cfg: Config) -> None:
+    """The multi-process options consistent, before any work: a ``ValueError`` naming the problem otherwise."""
+    given = [cfg.num_processes is not None, cfg.process_id is not None]
+    if cfg.coordinator is None:
+        if any(given):
+            raise ValueError("--num-processes and --process-id go with --coordinator HOST:PORT")
+        return
+    if not all(given):
+        raise ValueError("--coordinator needs --num-processes and --process-id")
+    if cfg.process_id >= cfg.num_processes:
+        raise ValueError(f"--process-id {cfg.process_id} must be below --num-processes {cfg.num_processes}")
+    host, _, port = cfg.coordinator.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--coordinator must be HOST:PORT, got {cfg.coordinator!r}")
+
+
+def start_processes(cfg: Config) -> None:
+    """Join JAX's distributed runtime where the run spans several processes (before anything touches a device):
+    ``--coordinator`` with ``--num-processes`` and ``--process-id``, or ``--distributed`` (found from the
+    cluster's environment: Slurm, Open MPI, ...)."""
+    if cfg.coordinator is None and not cfg.distributed:
+        return
+    import jax
+
+    if cfg.coordinator is None:
+        jax.distributed.initialize()
+    else:
+        jax.distributed.initialize(coordinator_address=cfg.coordinator, num_processes=cfg.num_processes,
+                                   process_id=cfg.process_id)
+
+
 def run(cfg: Config, args: argparse.Namespace) -> int:
     from wta_jax.training.pipeline import training_inputs
 
     train_cfg = algo_config(args)
+    check_processes(cfg)
     if cfg.print_config:
         import json
 
@@ -92,20 +134,32 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
         return 0
     set_paths, record, validation = training_sets(cfg, CALIBRATION_COUNT if cfg.calibrate and train_cfg.stochastic
                                                     else 0)
-    import jax
-
-    if cfg.distributed:
-        jax.distributed.initialize()
+    start_processes(cfg)
     from wta_jax.training.driver import train_run
 
     params, env_data, inputs, init_params = training_inputs(train_cfg, set_paths, cfg.optima, cfg.init)
     record.update(inputs)
     summary = train_run(train_cfg, params, env_data, cfg.out, seeds=cfg.seeds, seed=cfg.seed, chunk=cfg.chunk,
-                        resume=cfg.resume, record=record, init_params=init_params)
+                        resume=cfg.resume, record=record, init_params=init_params, max_chunks=cfg.max_chunks)
+    import jax
+
+    if jax.process_index() == 0:  # process 0 writes, reports and calibrates; the others wait for it
+        report(cfg, summary, validation, args)
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("wta train: done")
+    return 0
+
+
+def report(cfg: Config, summary: dict, validation: str | None, args: argparse.Namespace) -> None:
+    """The run's last lines, and the sampling temperature's calibration on ``validation`` (where given)."""
+    if summary.get("interrupted"):
+        print(f"stopped after {cfg.max_chunks} chunk(s) at update {summary['updates']}; --resume goes on")
+        return
     print(f"trained {cfg.seeds} seed(s), {summary['env_steps']:,} env steps each in {summary['seconds']:.0f} s; "
           f"wrote {cfg.out}/params.msgpack (seed {summary['best_seed']}), metrics.csv, learning_curve.png")
     if validation is not None:
         from wta_jax.cli.calibrate import Config as CalibrateConfig, run as calibrate
 
         calibrate(CalibrateConfig(params=os.path.join(cfg.out, "params.msgpack"), set=validation), args)
-    return 0

@@ -1,5 +1,6 @@
-"""The training driver behind ``wta train``: seeds vmapped, the env batch sharded over devices, chunks of the
-jitted update scan with progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export.
+"""The training driver behind ``wta train`` and ``wta sweep``: runs (seeds, or a grid's cells times seeds)
+vmapped, placed over every device of every process (:func:`layout`), chunks of the jitted update scan with
+progress lines, orbax checkpoints, resume, metrics CSV, learning curve, export; process 0 writes the files.
 
 The compiled program is the algorithm's update (``make_parts`` of its module in :mod:`wta_jax.agents`),
 scanned ``chunk`` updates at a time (the
@@ -77,21 +78,62 @@ def versions() -> dict[str, str]:
             "numpy": np.__version__, "devices": [str(d) for d in jax.devices()]}
 
 
-def shard_runner(runner, seeds_axis: bool):
-    """Put the environment batch of a runner state across all devices (params and keys replicated)."""
-    devices = np.asarray(jax.devices())
-    if devices.size == 1:
-        return runner
-    mesh = Mesh(devices, ("env",))
-    lead = (None,) if seeds_axis else ()
+def layout(runs: int) -> str:
+    """How the runs' state lies on the devices (every device of every process): ``"one"`` (a single device),
+    ``"runs"`` (whole runs a device: the runs' axis sharded, no traffic between devices; where the runs divide
+    evenly over them) or ``"env"`` (each run's environment batch sharded over every device, parameters
+    replicated)."""
+    n = jax.device_count()
+    return "one" if n == 1 else "runs" if runs % n == 0 else "env"
 
-    def put(x, batched: bool):
-        spec = PartitionSpec(*lead, "env") if batched else PartitionSpec()
-        return jax.device_put(x, NamedSharding(mesh, spec))
+
+def _mesh() -> Mesh:
+    return Mesh(np.asarray(jax.devices()), ("d",))
+
+
+def _put(x, sharding):
+    """``x`` placed as ``sharding`` says; a process-local array (every process holds the same whole value)
+    becomes a global one of every process's devices."""
+    if jax.process_count() > 1 and (not isinstance(x, jax.Array) or x.is_fully_addressable):
+        x = np.asarray(x)  # each process contributes the shards of its own devices
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+    return jax.device_put(x, sharding)
+
+
+def replicate(tree):
+    """Every array of ``tree`` on every device (as is on a single device)."""
+    if jax.device_count() == 1:
+        return tree
+    sharding = NamedSharding(_mesh(), PartitionSpec())
+    return jax.tree_util.tree_map(lambda x: _put(x, sharding), tree)
+
+
+def shard_runner(runner, how: str):
+    """A runner state (``[runs, ...]`` leaves) placed as :func:`layout` ``how`` says: by its runs' axis, or its
+    environment fields (:data:`ENV_FIELDS`, ``[runs, envs, ...]``) by their environments with the rest
+    replicated."""
+    if how == "one":
+        return runner
+    mesh = _mesh()
+
+    def spec(field: str) -> PartitionSpec:
+        if how == "runs":
+            return PartitionSpec("d")
+        return PartitionSpec(None, "d") if field in ENV_FIELDS else PartitionSpec()
 
     fields = {f.name: getattr(runner, f.name) for f in dataclasses.fields(runner)}
-    out = {k: jax.tree_util.tree_map(lambda x, b=(k in ENV_FIELDS): put(x, b), v) for k, v in fields.items()}
+    out = {k: jax.tree_util.tree_map(lambda x, s=NamedSharding(mesh, spec(k)): _put(x, s), v)
+           for k, v in fields.items()}
     return type(runner)(**out)
+
+
+def fetch(tree):
+    """Host copies (NumPy) of arrays that may lie on other processes' devices: every process gets the whole."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
 
 
 def with_values(cfg: CommonConfig, values: dict) -> CommonConfig:
@@ -141,7 +183,7 @@ def traceable(cfg: CommonConfig, params_model: Params, data: EnvData, names: tup
             runner = jax.eval_shape(init, values, keys, data)
             jax.eval_shape(run_chunk, values, runner, data)
         except (jax.errors.ConcretizationTypeError, jax.errors.TracerBoolConversionError,
-                jax.errors.TracerIntegerConversionError):
+                jax.errors.TracerIntegerConversionError, TypeError):  # TypeError: a traced value hashed
             return False
         return True
 
@@ -158,8 +200,6 @@ class Trainer:
 
     def __init__(self, cfg: CommonConfig, params_model: Params, data: EnvData, seeds: int = 1, seed: int = 0,
                  chunk: int = 10, values: dict[str, tuple[float, ...]] | None = None):
-        if cfg.num_envs % len(jax.devices()):
-            raise ValueError(f"num_envs {cfg.num_envs} must be a multiple of the {len(jax.devices())} devices")
         self.cfg, self.p, self.data, self.seeds, self.seed = cfg, params_model, data, seeds, seed
         self.chunk = max(1, min(chunk, cfg.updates))
         values = dict(values or {})
@@ -168,16 +208,24 @@ class Trainer:
         # One value a run, as the programs take them: each cell's value repeated for its seeds.
         self.values = {k: jnp.repeat(jnp.asarray(v, jnp.float32), seeds) for k, v in sorted(values.items())}
         self._init, self._chunk = programs(cfg, params_model, self.chunk, tuple(self.values))
+        self.layout = layout(self.runs)
+        if self.layout == "env" and cfg.num_envs % jax.device_count():
+            raise ValueError(f"num_envs {cfg.num_envs} must be a multiple of the {jax.device_count()} devices when "
+                             f"the runs ({self.runs}) are not")
+        self.data, self.values = replicate(data), replicate(self.values)
 
     def _args(self):
         return (self.values,) if self.values else ()
 
     def init(self):
         keys = jnp.tile(jax.random.split(jax.random.PRNGKey(self.seed), self.seeds), (self.cells, 1))
-        return shard_runner(self._init(*self._args(), keys, self.data), seeds_axis=True)
+        return shard_runner(self._init(*self._args(), replicate(keys), self.data), self.layout)
 
     def run_chunk(self, runner) -> tuple[object, dict]:
-        return self._chunk(*self._args(), runner, self.data)
+        """One chunk of every run: ``(runner, metrics)``, the runner kept in its layout, ``metrics`` on the host
+        (``[runs, chunk]`` arrays)."""
+        runner, metrics = self._chunk(*self._args(), runner, self.data)
+        return shard_runner(runner, self.layout), fetch(metrics)
 
 
 def _normalised(last: list[dict]) -> str:
@@ -198,7 +246,8 @@ def save_checkpoint(folder: str, step: int, runner) -> None:
 
     leaves = jax.tree_util.tree_leaves(runner)
     mgr = _ckpt_manager(folder)
-    mgr.save(step, args=ocp.args.StandardSave({f"{i:05d}": np.asarray(x) for i, x in enumerate(leaves)}))
+    # Each process writes the shards on its devices (orbax's multi-process save; every process calls it).
+    mgr.save(step, args=ocp.args.StandardSave({f"{i:05d}": x for i, x in enumerate(leaves)}))
     mgr.wait_until_finished()
     mgr.close()
 
@@ -240,24 +289,32 @@ class TrainingDiverged(ValueError):
     """A non-finite loss or parameter: the run stops, its last checkpoint is the last good state."""
 
 
-def divergence(metrics: dict, params, columns: tuple[str, ...]) -> str | None:
-    """Where a chunk went non-finite, in words (``None`` where it did not): the first update and seed whose
-    loss (a ``*loss`` column of ``metrics``, ``[seeds, chunk]``) is NaN or infinite, or the first seed whose
-    parameters (``[seeds, ...]`` leaves) hold a non-finite value after the chunk."""
+def divergences(metrics: dict, params, columns: tuple[str, ...]) -> dict[int, str]:
+    """The runs a chunk made non-finite, each with where, in words, ``{run}`` standing for the run's name: the
+    first update whose loss (a ``*loss`` column of ``metrics``, ``[runs, chunk]``) is NaN or infinite, or its
+    parameters (``[runs, ...]`` leaves) holding a non-finite value after the chunk."""
+    out: dict[int, str] = {}
     for name in (c for c in columns if c.endswith("loss") and c in metrics):
         values = np.asarray(metrics[name])
-        bad = ~np.isfinite(values)
-        if bad.any():
-            s, u = (int(i) for i in np.argwhere(bad)[0])
-            return f"{name} is {values[s, u]} at update {int(np.asarray(metrics['update'])[s, u])} of seed {s}"
-    finite = [np.asarray(jnp.isfinite(x).reshape(x.shape[0], -1).all(axis=1))
-              for x in jax.tree_util.tree_leaves(params)]
+        for s, u in np.argwhere(~np.isfinite(values)):
+            out.setdefault(int(s), f"{name} is {values[s, u]} at update {int(np.asarray(metrics['update'])[s, u])} "
+                                   "of {run}")
+    finite = fetch([jnp.isfinite(x).reshape(x.shape[0], -1).all(axis=1) for x in jax.tree_util.tree_leaves(params)])
     if finite:
-        ok = np.logical_and.reduce(finite)
-        if not ok.all():
-            return f"the parameters of seed {int(np.flatnonzero(~ok)[0])} are non-finite after update " \
-                   f"{int(np.asarray(metrics['update']).max())}"
-    return None
+        for s in np.flatnonzero(~np.logical_and.reduce(finite)):
+            out.setdefault(int(s), "the parameters of {run} are non-finite after update "
+                                   f"{int(np.asarray(metrics['update']).max())}")
+    return out
+
+
+def divergence(metrics: dict, params, columns: tuple[str, ...]) -> str | None:
+    """Where a chunk went non-finite, in words (``None`` where it did not): the first seed of
+    :func:`divergences`."""
+    bad = divergences(metrics, params, columns)
+    if not bad:
+        return None
+    s = min(bad)
+    return bad[s].format(run=f"seed {s}")
 
 
 def restore_checkpoint(folder: str, step: int, like):
@@ -265,14 +322,22 @@ def restore_checkpoint(folder: str, step: int, like):
 
     leaves, treedef = jax.tree_util.tree_flatten(like)
     mgr = _ckpt_manager(folder)
-    abstract = {f"{i:05d}": jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for i, x in enumerate(leaves)}
-    tree = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
-    mgr.close()
-    restored = [jnp.asarray(tree[f"{i:05d}"]) for i in range(len(leaves))]
+    # Restored straight into ``like``'s placement: each process reads the shards of its devices.
+    abstract = {f"{i:05d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=getattr(x, "sharding", None))
+                for i, x in enumerate(leaves)}
+    try:
+        tree = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
+    except ValueError as exc:
+        if "shape" in str(exc).lower():
+            raise ValueError(f"checkpoint in {folder} does not match this config ({str(exc)[:200]})") from None
+        raise
+    finally:
+        mgr.close()
+    restored = [tree[f"{i:05d}"] for i in range(len(leaves))]
     for a, b in zip(restored, leaves):
         if a.shape != np.shape(b):
             raise ValueError(f"checkpoint in {folder} does not match this config (shape {a.shape} vs {np.shape(b)})")
-    return shard_runner(jax.tree_util.tree_unflatten(treedef, restored), seeds_axis=True)
+    return jax.tree_util.tree_unflatten(treedef, restored)
 
 
 # --------------------------------------------------------------------------------------------- the run
@@ -337,9 +402,18 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     columns = metric_columns(cfg)
     if cfg.updates % trainer.chunk:  # before any work, not after all but the last chunk
         raise ValueError(f"updates ({cfg.updates}) must be a multiple of the chunk ({trainer.chunk})")
+    primary = jax.process_index() == 0  # every process computes the same; the first writes the run's files
+    stream = stream if primary else io.StringIO()
+
+    def write_text(path: str, text: str) -> None:
+        if primary:
+            atomic_write_text(path, text)
+
     ckpt = os.path.join(out, "ckpt")
     meta = {"train_config": dataclasses.asdict(cfg), "params": params_model.to_dict(), "seeds": seeds,
-            "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {})}
+            "seed": seed, "chunk": trainer.chunk, "versions": versions(), **(record or {}),
+            "placement": {"processes": jax.process_count(), "devices": jax.device_count(),
+                          "layout": trainer.layout}}
     if cells:
         meta["cells"] = {k: list(v) for k, v in sorted(cells.items())}
     config_path = os.path.join(out, "config.json")
@@ -362,7 +436,7 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
     os.makedirs(out, exist_ok=True)
     runner = trainer.init()
     if init_params is not None:
-        runner = runner.replace(params=with_params(runner.params, init_params))
+        runner = shard_runner(runner.replace(params=with_params(runner.params, init_params)), trainer.layout)
     if resume:
         runner, step = restore_latest(ckpt, runner, stream)
         done_updates = step
@@ -373,8 +447,10 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         else:  # a run checkpointed before config.json kept its wall time: say what the total leaves out
             meta["seconds_before_resume_unknown"] = old.get("seconds_before_resume_unknown", []) + [step]
         meta["resumed_at"] = old.get("resumed_at", []) + [step]
+        if "diverged" in old:
+            meta["diverged"] = old["diverged"]
         print(f"resumed {out} at update {step}", file=stream)
-    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+    write_text(config_path, json.dumps(meta, indent=2) + "\n")
     steps_per_update = cfg.env_steps_per_update(n_units) * runs
     t_start = time.perf_counter()
     t_compile = None
@@ -386,12 +462,19 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         runner, metrics = trainer.run_chunk(runner)
         jax.block_until_ready(metrics)
         dt = time.perf_counter() - t0
-        bad = divergence(metrics, runner.params, columns)
+        if cells:  # a grid's runs are independent: a diverged cell is recorded, the others train on
+            for r, where in divergences(metrics, runner.params, columns).items():
+                if str(r) not in meta.setdefault("diverged", {}):
+                    c = r // seeds
+                    values = ", ".join(f"{k}={v[c]:g}" for k, v in sorted(cells.items()))
+                    meta["diverged"][str(r)] = where = where.format(run=f"seed {r % seeds}")
+                    print(f"cell {c} ({values}) diverged, the others train on: {where}", file=stream, flush=True)
+        bad = None if cells else divergence(metrics, runner.params, columns)
         if bad:  # nothing of this chunk is kept: the checkpoint before it is the last good state
             where = (f"the last good checkpoint is update {done_updates} in {ckpt} (--resume goes on from it; "
                      f"a lower learning rate may avoid it)" if done_updates else "no update finished before it")
             meta["stopped"] = f"non-finite training: {bad}"
-            atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+            write_text(config_path, json.dumps(meta, indent=2) + "\n")
             raise TrainingDiverged(f"training stopped in {out}: {bad}; {where}")
         if t_compile is None:
             t_compile = dt
@@ -400,10 +483,11 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
         new = _rows(metrics, runs, columns)
         rows.extend(new)
         save_checkpoint(ckpt, done_updates, runner)
-        _write_csv(os.path.join(out, "metrics.csv"), rows, columns)
+        if primary:
+            _write_csv(os.path.join(out, "metrics.csv"), rows, columns)
         # The wall time up to this checkpoint, so that a resumed run's total counts every call's.
         meta["elapsed"] = {"update": done_updates, "seconds": before + time.perf_counter() - t_start}
-        atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+        write_text(config_path, json.dumps(meta, indent=2) + "\n")
         last = [r for r in new if r["update"] == done_updates]
         rate = steps_per_update * trainer.chunk / dt
         left = (cfg.updates - done_updates) / trainer.chunk * dt
@@ -414,39 +498,54 @@ def train_run(cfg: CommonConfig, params_model: Params, data: EnvData, out: str, 
               f"{np.mean([r[columns[len(BASE_COLUMNS)]] for r in last]):.3g} | ETA {left / 60:.1f} min", file=stream,
               flush=True)
     seconds = before + time.perf_counter() - t_start
+    params = fetch(runner.params)  # every process takes part in the gather
     if not cells:
-        summary = finish_run(cfg, out, rows, runner.params, seeds, seed, record)
+        summary = finish_run(cfg, out, rows, params, seeds, seed, record, write=primary)
     else:  # each cell's run in its folder, as a plain run of the cell's config writes it
         summary = {"cells": []}
         for c, folder in enumerate(cell_folders):
             cell_cfg = dataclasses.replace(cfg, **{k: v[c] for k, v in cells.items()})
             own = [{**r, "seed": r["seed"] - c * seeds} for r in rows if r["seed"] // seeds == c]
-            params_c = jax.tree_util.tree_map(lambda x, c=c: x[c * seeds:(c + 1) * seeds], runner.params)
-            os.makedirs(folder, exist_ok=True)
-            _write_csv(os.path.join(folder, "metrics.csv"), own, columns)
+            params_c = jax.tree_util.tree_map(lambda x, c=c: x[c * seeds:(c + 1) * seeds], params)
             cell_record = {**(record or {}), "grid": os.path.abspath(out), "cell": c}
-            cell = finish_run(cell_cfg, folder, own, params_c, seeds, seed, cell_record)
+            if primary:
+                os.makedirs(folder, exist_ok=True)
+                _write_csv(os.path.join(folder, "metrics.csv"), own, columns)
+            cell = finish_run(cell_cfg, folder, own, params_c, seeds, seed, cell_record, write=primary)
             cell_meta = {**meta, "train_config": dataclasses.asdict(cell_cfg), **cell_record,
-                         "summary": {**cell, "seconds": seconds, "first_chunk_seconds": t_compile,
+                         "summary": {**cell, "updates": cfg.updates,
+                                     "env_steps": int(cfg.updates * cfg.env_steps_per_update(n_units)),
+                                     "seconds": seconds, "first_chunk_seconds": t_compile,
                                      "shared_with_cells": trainer.cells}}
-            cell_meta.pop("cells", None)
-            cell_meta.pop("elapsed", None)
-            atomic_write_text(os.path.join(folder, "config.json"), json.dumps(cell_meta, indent=2) + "\n")
+            for key in ("cells", "elapsed", "diverged"):
+                cell_meta.pop(key, None)
+            diverged = {str(int(r) - c * seeds): w for r, w in meta.get("diverged", {}).items()
+                        if int(r) // seeds == c}
+            if diverged:  # seed -> where it went non-finite
+                cell_meta["diverged"] = diverged
+            write_text(os.path.join(folder, "config.json"), json.dumps(cell_meta, indent=2) + "\n")
             summary["cells"].append(cell)
     summary.update({"updates": cfg.updates, "env_steps": int(cfg.updates * steps_per_update // runs),
                     "seconds": seconds, "first_chunk_seconds": t_compile})
     meta["summary"] = summary
-    atomic_write_text(config_path, json.dumps(meta, indent=2) + "\n")
+    write_text(config_path, json.dumps(meta, indent=2) + "\n")
     return summary
 
 
 def finish_run(cfg: CommonConfig, out: str, rows: list[dict], params, seeds: int, seed: int,
-               record: dict | None) -> dict:
+               record: dict | None, write: bool = True) -> dict:
     """A finished run's learning curve and diagnostics (seed 0) and its exports: ``params_seed{k}.msgpack`` of
     every seed and ``params.msgpack``, the seed with the lowest final J over the last tenth of the updates
-    (``params``: ``[seeds, ...]`` leaves). Returns ``best_seed`` and every seed's ``final_J_last_tenth``."""
+    (``params``: ``[seeds, ...]`` leaves on the host). Returns ``best_seed`` and every seed's
+    ``final_J_last_tenth``; writes nothing unless ``write``."""
     from wta_jax.render import render_curves, render_diagnostics
 
+    tail = max(1, cfg.updates // 10)
+    score = [float(np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail]))
+             for s in range(seeds)]
+    best = int(np.argmin(score))
+    if not write:
+        return {"best_seed": best, "final_J_last_tenth": score}
     columns = metric_columns(cfg)
     seed0 = [r for r in rows if r["seed"] == 0]
     known = any(np.isfinite(r.get("normalised_reward", np.nan)) for r in seed0)  # the set holds optima
@@ -456,10 +555,6 @@ def finish_run(cfg: CommonConfig, out: str, rows: list[dict], params, seeds: int
     if "dormant_unit" in columns:
         render_diagnostics(seed0, os.path.join(out, "diagnostics.png"),
                            title=f"{cfg.algo}: plasticity diagnostics (seed 0 of {seeds})")
-    tail = max(1, cfg.updates // 10)
-    score = [float(np.mean([r["mean_final_J"] for r in rows if r["seed"] == s and r["update"] > cfg.updates - tail]))
-             for s in range(seeds)]
-    best = int(np.argmin(score))
     for s in range(seeds):
         params_s = jax.tree_util.tree_map(lambda x: x[s], params)
         extra = {"seed_index": s, "seed": seed, **(record or {})}

@@ -10,9 +10,11 @@ group is one program, trained one after the other.
 
 Each cell is written to ``<out>/cell<c>_<name>=<value>...`` as a plain ``wta train`` with the cell's values
 writes its run (``params_seed{k}.msgpack``, ``params.msgpack``, ``metrics.csv``, ``config.json``, learning
-curve); each program's checkpoints and record stay in ``<out>/program<g>``. The summary scores every cell: the
-training episodes' final normalised reward and ``J`` (mean of the last tenth of the updates) and, on a
-validation set, its seeds' greedy plans' gap to the exact optimum; ``summary.csv`` and ``summary.png``.
+curve; no temperature calibration); each program's checkpoints and record stay in ``<out>/program<g>``. A run
+that goes non-finite is recorded (``diverged`` in its cell's ``config.json``) and the others train on. The
+summary scores every cell: the training episodes' final normalised reward and ``J`` (mean of the last tenth of
+the updates) and, on a validation set, its seeds' greedy plans' gap to the exact optimum; ``summary.csv`` and
+``summary.png``. A second call with the same ``--out`` reuses the cells trained with the same options.
 
 Example:
     >>> grid = parse_grid(GsppoConfig, ["lr-start=3e-4,1e-3", "npe-encoder=0,1e-3"])  # doctest: +SKIP
@@ -93,12 +95,35 @@ SUMMARY_COLUMNS = ("final_normalised_reward", "final_J", "final_feasible_share",
                    "validation_feasible")
 
 
-def final_figures(rows: list[dict], updates: int, seeds: int) -> dict[str, list[float]]:
+def check_trained(folder: str, cfg, seeds: int, seed: int, data, chunk: int) -> None:
+    """A cell's folder from an earlier call trained with this cell's config, seeds and seed (a ``ValueError``
+    naming the difference otherwise: the sweep reuses only what it would train)."""
+    import json
+
+    from wta_jax.training.driver import resolve_updates
+
+    with open(os.path.join(folder, "config.json"), encoding="utf-8") as fh:
+        old = json.load(fh)
+    resolved, _ = resolve_updates(cfg, int(data.scen.unit_type.shape[1]), max(1, min(chunk, cfg.updates)))
+    want = json.loads(json.dumps(dataclasses.asdict(resolved)))
+    got = old.get("train_config", {})
+    diff = sorted(k for k in want if got.get(k) != want[k])
+    if diff or old.get("seeds") != seeds or old.get("seed") != seed:
+        what = ", ".join("--" + k.replace("_", "-") for k in diff) or "--seeds / --seed"
+        raise ValueError(f"{folder} was trained with another {what}; give this sweep another --out")
+
+
+def final_figures(rows: list[dict], updates: int, seeds: int, diverged: set[int] = frozenset()) \
+        -> dict[str, list[float]]:
     """Per seed: the mean of the last tenth of the updates of the training episodes' normalised reward, ``J``
-    and feasible share (``metrics.csv`` rows)."""
+    and feasible share (``metrics.csv`` rows); NaN for the ``diverged`` seeds."""
     tail = max(1, updates // 10)
     out: dict[str, list[float]] = {"final_normalised_reward": [], "final_J": [], "final_feasible_share": []}
     for s in range(seeds):
+        if s in diverged:
+            for v in out.values():
+                v.append(float("nan"))
+            continue
         last = [r for r in rows if r["seed"] == s and r["update"] > updates - tail]
         out["final_normalised_reward"].append(float(np.mean([r["normalised_reward"] for r in last])))
         out["final_J"].append(float(np.mean([r["mean_final_J"] for r in last])))
@@ -106,15 +131,20 @@ def final_figures(rows: list[dict], updates: int, seeds: int) -> dict[str, list[
     return out
 
 
-def validation_figures(folder: str, seeds: int, p, data, exact) -> dict[str, list[float]]:
+def validation_figures(folder: str, seeds: int, p, data, exact, diverged: set[int] = frozenset()) \
+        -> dict[str, list[float]]:
     """Per seed of a cell: its greedy plans' mean gap to the exact optimum on a validation set and their
-    feasible share (``wta plan``'s default decoding)."""
+    feasible share (``wta plan``'s default decoding); NaN for the ``diverged`` seeds."""
     from wta_jax.evaluate import gap_to_exact
     from wta_jax.plan import plan_set
     from wta_jax.policy import load_policy
 
     gap, feasible = [], []
     for s in range(seeds):
+        if s in diverged:
+            gap.append(float("nan"))
+            feasible.append(float("nan"))
+            continue
         policy = load_policy(os.path.join(folder, f"params_seed{s}.msgpack"))
         g = gap_to_exact(data, p, *plan_set(policy, p, data, 0), exact)
         gap.append(g["mean_gap"])
