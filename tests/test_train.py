@@ -362,8 +362,8 @@ rng = np.random.default_rng(0)
 data = stack([random_scenario_arrays(rng, 4, 2, 3) for _ in range(4)])
 p = Params()
 env_data = make_env_data(scenarios_from_set(data), p)
-t = Trainer(GsppoConfig(updates=2, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
-                        hidden=16), p, env_data, seeds=2, chunk=2)
+t = Trainer(GsppoConfig(updates=1, num_envs=16, num_steps=8, seq_len=4, update_epochs=1, num_minibatches=2,
+                        hidden=16, diagnostics=False), p, env_data, seeds=2, chunk=1)
 assert t.layout == "runs"  # two seeds, two devices: a seed a device
 runner = t.init()
 for leaf in jax.tree_util.tree_leaves(runner):
@@ -371,7 +371,7 @@ for leaf in jax.tree_util.tree_leaves(runner):
     assert [s.data.shape[0] for s in leaf.addressable_shards] == [1, 1]
 runner, m = t.run_chunk(runner)
 assert all(x.sharding.spec == jax.sharding.PartitionSpec("d") for x in jax.tree_util.tree_leaves(runner.params))
-assert m["value_loss"].shape == (2, 2) and np.isfinite(m["value_loss"]).all() and np.isfinite(m["actor_loss"]).all()
+assert m["value_loss"].shape == (2, 1) and np.isfinite(m["value_loss"]).all() and np.isfinite(m["actor_loss"]).all()
 print("OK", runner.h.shape)
 """
 

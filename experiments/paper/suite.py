@@ -66,7 +66,7 @@ BUDGETS = {
     "quick": Budget("quick", train_count=16, heldout_count=8, env_steps=1_792, seeds=2,
                     runs=os.path.join(common.ROOT, "checkpoints", "paper_quick"),
                     results=os.path.join(common.ROOT, "checkpoints", "paper_quick", "results"),
-                    train_options=("--num-envs", "16", "--hidden", "16", "--chunk", "2"),
+                    train_options=("--num-envs", "16", "--hidden", "16", "--chunk", "2", "--no-diagnostics"),
                     off_policy_options=("--learning-starts", "0", "--batch-size", "32", "--grad-steps", "1"),
                     timing_repeats=2, timing_paths=(3,), timing_samples=4),
 }

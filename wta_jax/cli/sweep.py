@@ -49,29 +49,39 @@ def run(cfg: Config, args: argparse.Namespace) -> int:
     needs = max(configs, key=lambda c: getattr(c, "imitation_coef", 0.0))
     params, env_data, inputs, init_params = training_inputs(needs, set_paths, cfg.optima, cfg.init)
     record.update(inputs)
+    folders = [os.path.join(cfg.out, sweep.cell_name(i, c)) for i, c in enumerate(all_cells)]
+    trained = [os.path.exists(os.path.join(f, "params.msgpack")) for f in folders]
+    for folder, config, done in zip(folders, configs, trained):  # what an earlier call left, before any tracing
+        if done:
+            sweep.check_trained(folder, config, cfg.seeds, cfg.seed, env_data, cfg.chunk)
     traced = tuple(n for n in grid if isinstance(getattr(base, n), float))
-    while True:  # the floats every group's program can take as inputs (a group's values may add branches)
+    plan_path = os.path.join(cfg.out, "sweep.json")
+    if all(trained) and os.path.exists(plan_path):  # nothing to train: the programs as they were made
+        with open(plan_path, encoding="utf-8") as fh:
+            traced = tuple(json.load(fh)["traced"])
+    elif not all(trained):
+        traced = traceable(base, params, env_data, traced)
+    while not all(trained):  # the floats every group's program can take as inputs (its values may add branches)
         groups = sweep.programs_of(all_cells, traced)
         kept = set(traced)
         for static, _ in groups:
-            kept &= set(traceable(dataclasses.replace(base, **static), params, env_data, traced))
+            if static:
+                kept &= set(traceable(dataclasses.replace(base, **static), params, env_data, traced))
         if kept == set(traced):
             break
         traced = tuple(n for n in traced if n in kept)
-    folders = [os.path.join(cfg.out, sweep.cell_name(i, c)) for i, c in enumerate(all_cells)]
+    groups = sweep.programs_of(all_cells, traced)
     os.makedirs(cfg.out, exist_ok=True)
     plan = {"algo": base.algo, "grid": {k: list(v) for k, v in grid.items()}, "traced": list(traced),
             "programs": [{"static": s, "cells": idx} for s, idx in groups], "seeds": cfg.seeds, "seed": cfg.seed,
             "base_config": dataclasses.asdict(base), "cells": [os.path.basename(f) for f in folders],
             "validation": os.path.abspath(validation) if validation else None, "versions": versions()}
-    atomic_write_text(os.path.join(cfg.out, "sweep.json"), json.dumps(plan, indent=2) + "\n")
+    atomic_write_text(plan_path, json.dumps(plan, indent=2) + "\n")
     print(f"sweep: {len(all_cells)} cells x {cfg.seeds} seeds in {len(groups)} program(s); traced: "
           f"{', '.join(traced) or 'none'}", flush=True)
     for g, (static, index) in enumerate(groups):
         cell_folders = tuple(folders[i] for i in index)
-        if all(os.path.exists(os.path.join(f, "params.msgpack")) for f in cell_folders):
-            for i in index:
-                sweep.check_trained(folders[i], configs[i], cfg.seeds, cfg.seed, env_data, cfg.chunk)
+        if all(trained[i] for i in index):
             print(f"program {g}: cells {index} already trained", flush=True)
             continue
         out = os.path.join(cfg.out, f"program{g}") if traced else cell_folders[0]
