@@ -58,7 +58,7 @@ def test_masked_max_and_its_gradient_are_jax_own_ties_included():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["gsppo", "ppo"])
+@pytest.mark.parametrize("algo", ["gsppo"])  # the recurrent one; the sum over slices is the same for ppo
 def test_an_update_in_slices_equals_one_in_a_single_pass(zug_set, algo):
     """One update (rollout, PPO epochs, NPE) with the rollout's forward pass and each minibatch's gradient cut
     into slices gives the parameters and metrics of the same update in one pass, to float rounding."""

@@ -154,21 +154,22 @@ def programs(cfg: CommonConfig, params_model: Params, chunk: int, traced: tuple[
     (``values``, a dict of ``[runs]`` arrays, their first argument): one program trains every run of a
     hyperparameter grid (``wta sweep``). Without them the programs take ``(keys, data)`` and ``(runner, data)``."""
     algorithm = registry.get(cfg.algo)
+    if not traced:  # the config's values are the programs' constants
+        init, update = algorithm.make_parts(cfg, params_model)
 
-    def parts(values):
-        return algorithm.make_parts(with_values(cfg, values) if traced else cfg, params_model)
+        def run_plain(runner, data):
+            return jax.lax.scan(lambda r, _: update(r, data), runner, None, chunk)
 
-    def init(values, key, data):
-        return parts(values)[0](key, data)
+        return jax.jit(jax.vmap(init, (0, None))), jax.jit(jax.vmap(run_plain, (0, None)))
 
-    def run_chunk(values, runner, data):
-        update = parts(values)[1]
+    def init_traced(values, key, data):
+        return algorithm.make_parts(with_values(cfg, values), params_model)[0](key, data)
+
+    def run_traced(values, runner, data):
+        update = algorithm.make_parts(with_values(cfg, values), params_model)[1]
         return jax.lax.scan(lambda r, _: update(r, data), runner, None, chunk)
 
-    if not traced:
-        return (jax.jit(jax.vmap(lambda key, data: init({}, key, data), (0, None))),
-                jax.jit(jax.vmap(lambda runner, data: run_chunk({}, runner, data), (0, None))))
-    return jax.jit(jax.vmap(init, (0, 0, None))), jax.jit(jax.vmap(run_chunk, (0, 0, None)))
+    return jax.jit(jax.vmap(init_traced, (0, 0, None))), jax.jit(jax.vmap(run_traced, (0, 0, None)))
 
 
 def traceable(cfg: CommonConfig, params_model: Params, data: EnvData, names: tuple[str, ...]) -> tuple[str, ...]:
@@ -246,8 +247,11 @@ def save_checkpoint(folder: str, step: int, runner) -> None:
 
     leaves = jax.tree_util.tree_leaves(runner)
     mgr = _ckpt_manager(folder)
-    # Each process writes the shards on its devices (orbax's multi-process save; every process calls it).
-    mgr.save(step, args=ocp.args.StandardSave({f"{i:05d}": x for i, x in enumerate(leaves)}))
+    # One process: host copies (orbax writes NumPy arrays fastest). Several: each process writes the shards on
+    # its devices (orbax's multi-process save; every process calls it).
+    one = jax.process_count() == 1
+    mgr.save(step, args=ocp.args.StandardSave({f"{i:05d}": np.asarray(x) if one else x
+                                                for i, x in enumerate(leaves)}))
     mgr.wait_until_finished()
     mgr.close()
 
@@ -322,8 +326,11 @@ def restore_checkpoint(folder: str, step: int, like):
 
     leaves, treedef = jax.tree_util.tree_flatten(like)
     mgr = _ckpt_manager(folder)
-    # Restored straight into ``like``'s placement: each process reads the shards of its devices.
-    abstract = {f"{i:05d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=getattr(x, "sharding", None))
+    # Several processes: restored straight into ``like``'s placement, each process reading the shards of its
+    # devices; one: as host arrays, placed as ``like`` is.
+    one = jax.process_count() == 1
+    abstract = {f"{i:05d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype,
+                                                 sharding=None if one else getattr(x, "sharding", None))
                 for i, x in enumerate(leaves)}
     try:
         tree = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
@@ -337,6 +344,9 @@ def restore_checkpoint(folder: str, step: int, like):
     for a, b in zip(restored, leaves):
         if a.shape != np.shape(b):
             raise ValueError(f"checkpoint in {folder} does not match this config (shape {a.shape} vs {np.shape(b)})")
+    if one:
+        restored = [jax.device_put(a, b.sharding) if isinstance(b, jax.Array) else jnp.asarray(a)
+                    for a, b in zip(restored, leaves)]
     return jax.tree_util.tree_unflatten(treedef, restored)
 
 
