@@ -182,12 +182,15 @@ def train_run(out: str, algo: str, sets: str | Sequence[str], options: Sequence[
 
 
 def run_record(out: str) -> dict:
-    """A finished run's folder (relative to the repository), wall time, env steps and updates (its
-    ``config.json``)."""
+    """A finished run's folder (relative to the repository), wall time, env steps and updates, its full training
+    config and the commit it was trained at (its ``config.json``; ``source`` None where the run predates that
+    record)."""
     with open(os.path.join(out, "config.json"), encoding="utf-8") as fh:
-        summary = json.load(fh)["summary"]
+        record = json.load(fh)
+    summary = record["summary"]
     return {"folder": rel(out), "seconds": summary["seconds"], "env_steps": summary["env_steps"],
-            "updates": summary["updates"]}
+            "updates": summary["updates"], "seeds": record.get("seeds"), "train_config": record["train_config"],
+            "source": record.get("versions", {}).get("source")}
 
 
 # --------------------------------------------------------------------------------------------- result files

@@ -64,6 +64,23 @@ def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> tuple[Common
     return dataclasses.replace(cfg, updates=chunk * -(-updates // chunk)), chunk
 
 
+def source_commit() -> dict | None:
+    """The git commit of the code that runs (``{"commit": sha, "modified": bool}``, modified: tracked files
+    changed since it), or None outside a git checkout (an installed wheel) or without git."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        if sha.returncode != 0:
+            return None
+        diff = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                              capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": sha.stdout.strip(), "modified": bool(diff.stdout.strip())}
+
+
 def versions() -> dict[str, str]:
     import chex
     import flax
@@ -75,7 +92,7 @@ def versions() -> dict[str, str]:
     return {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__,
             "flax": flax.__version__,
             "optax": optax.__version__, "chex": chex.__version__, "orbax": orbax.checkpoint.__version__,
-            "numpy": np.__version__, "devices": [str(d) for d in jax.devices()]}
+            "numpy": np.__version__, "devices": [str(d) for d in jax.devices()], "source": source_commit()}
 
 
 def layout(runs: int) -> str:
