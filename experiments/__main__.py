@@ -21,6 +21,8 @@ PAPER = {
                                                    "pair"),
     "weights": ("experiments.paper.cost_weights", (), "Figs 11-14: the cost weights"),
     "plasticity": ("experiments.studies.plasticity", (), "the task-switch study of NPE's plasticity claim"),
+    "rescore": ("experiments.paper.rescore", (), "Figs 5-10 and Table 3 re-scored from the committed runs, no "
+                                                 "training; then report"),
     "report": ("experiments.paper.report", (), "experiments/REPORT.md from the results on disk"),
 }
 STUDIES = {
@@ -41,6 +43,8 @@ STUDIES = {
     "train-profile": ("experiments.studies.train_profile", (), "where one GSPPO update spends its time"),
     "city-maps": ("experiments.studies.city_maps", (), "load_map and wta assign on every map, all-pairs paths "
                                                        "cached or recomputed"),
+    "stalled-seed": ("experiments.studies.stalled_seed", (), "GSPPO's stalled 4.3 M-step seed: its curve, plans, "
+                                                            "diagnostics, and whether it can still learn"),
     "gpu-check": ("experiments.studies.gpu_check", (), "the GPU figures in one call (experiments/gpu_check.sh)"),
 }
 COMMANDS = {**PAPER, **STUDIES}

@@ -159,6 +159,13 @@ def timed(fn):
 
 
 # --------------------------------------------------------------------------------------------- training runs
+class MissingRun(RuntimeError):
+    """A training run a script needs is not on disk while training is off (:data:`TRAINING`)."""
+
+
+TRAINING = {"allowed": True}  # ``python -m experiments rescore`` turns it off: a missing run is an error
+
+
 def finished(out: str) -> bool:
     """Whether ``out`` holds a finished ``wta train`` run (its exported policy and its record)."""
     return all(os.path.exists(os.path.join(out, f)) for f in ("params.msgpack", "config.json"))
@@ -172,6 +179,8 @@ def train_run(out: str, algo: str, sets: str | Sequence[str], options: Sequence[
     if finished(out):
         print(f"{label or algo}: run exists in {rel(out)}", flush=True)
         return out
+    if not TRAINING["allowed"]:
+        raise MissingRun(f"{label or algo}: no finished run in {rel(out)} (training is off)")
     sets = [sets] if isinstance(sets, str) else list(sets)
     resume = ["--resume"] if os.path.isdir(os.path.join(out, "ckpt")) else []
     cmd = [sys.executable, "-m", "wta_jax.cli", "train", "--algo", algo, "--set", *sets, *options, "--out", out,

@@ -6,6 +6,7 @@ The scripts share one folder of runs, so GSPPO trains once (two seeds, a few upd
 off-policy algorithms' normalised reward is checked in test_baselines.py."""
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -13,7 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from experiments.paper import cost_weights, curves, solve_time, suite, table3
+from experiments.paper import cost_weights, curves, solve_time, suite
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -71,20 +72,47 @@ def test_figure_numbers_follow_the_paper():
 
 
 def test_a_family_can_have_its_own_budget():
+    import dataclasses
+
     full = suite.BUDGETS["full"]
-    s2 = full.for_family("s2")
+    assert all(full.for_family(f) == full for f in ("s1", "s2", "s3")), "the full budget: every family alike"
+    own = dataclasses.replace(full, per_family=(("s2", 286_720, 3),))
+    s2 = own.for_family("s2")
     assert (s2.env_steps, s2.seeds) == (286_720, 3) and s2.record()["seeds"] == 3
     assert suite.run_folder(s2, "s2", "gsppo").endswith("s2_gsppo_286720")
-    assert full.for_family("s1") == full and suite.BUDGETS["quick"].for_family("s2") == suite.BUDGETS["quick"]
+    assert own.for_family("s1") == own and suite.BUDGETS["quick"].for_family("s2") == suite.BUDGETS["quick"]
 
 
 @pytest.mark.slow
-def test_table3_quick_reuses_the_curves_runs(comparison, folders):
+def test_rescore_quick_scores_the_runs_on_disk_and_trains_nothing(comparison, folders):
+    """``python -m experiments rescore``: Figs 5 and 8 and Table 3 scored again from the runs on disk (the
+    same figures as when they were trained), a missing run named and never trained, then the report."""
+    from experiments import common
+    from experiments.paper import rescore
+
     args, base = folders
     params = [base / "runs" / "s1_gsppo_1792" / "params.msgpack"]
     before = [p.stat().st_mtime_ns for p in params]
-    doc = table3.main(["--algos", "gsppo", *args])
+    runs_before = sorted(os.listdir(base / "runs"))
+    first = json.loads((base / "results" / "fig5_comparison_s1.json").read_text())
+    assert rescore.main(["--families", "s1", *args]) == 0
     assert [p.stat().st_mtime_ns for p in params] == before, "existing runs must be reused, not retrained"
+    assert sorted(os.listdir(base / "runs")) == runs_before, "nothing trained"
+    again = json.loads((base / "results" / "fig5_comparison_s1.json").read_text())
+    assert again["heldout"] == first["heldout"] and again["final"] == first["final"]
+    assert again["runs"]["gsppo"]["train_config"]["hidden"] == 16 and again["runs"]["gsppo"]["source"] is not None
+    assert (base / "results" / "fig8_ablation_s1.json").exists()
+    report = (base / "results" / "REPORT.md").read_text()
+    assert "| the paper's claim |" in report and "other than its defaults" in report  # quick runs: no verdict
+    budget = suite.budget_of(argparse.Namespace(budget="quick", runs=str(base / "runs"), results=None))
+    common.TRAINING["allowed"] = False
+    try:
+        with pytest.raises(common.MissingRun, match="no finished run"):
+            suite.train("ppo", suite.training_set("s1", budget), suite.run_folder(budget, "s1", "ppo"), budget)
+    finally:
+        common.TRAINING["allowed"] = True
+
+    doc = json.loads((base / "results" / "table3.json").read_text())
     exact = doc["rows"]["exact"]
     for k in ("path_length", "M", "T"):
         assert exact[k] == pytest.approx(1.0), "each figure is normalised by the exact optimum's"
@@ -348,10 +376,11 @@ def test_the_runner_names_every_experiment(capsys):
 
     from experiments import __main__ as runner
 
-    assert list(runner.PAPER) == ["curves", "ablation", "table3", "timing", "weights", "plasticity", "report"]
+    assert list(runner.PAPER) == ["curves", "ablation", "table3", "timing", "weights", "plasticity", "rescore",
+                                  "report"]
     assert list(runner.STUDIES) == ["baselines", "tune-baselines", "anytime", "certify", "imitation",
                                     "policy-sizes", "best-of-64", "evaluate-policy", "gym-speed", "train-speed",
-                                    "train-profile", "city-maps", "gpu-check"]
+                                    "train-profile", "city-maps", "stalled-seed", "gpu-check"]
     for name, (module, first, _) in runner.COMMANDS.items():
         assert callable(importlib.import_module(module).main), name
     assert runner.COMMANDS["ablation"][:2] == ("experiments.paper.curves", ("--figure", "ablation"))
@@ -392,3 +421,71 @@ def test_sets_are_named_after_what_makes_them():
         "zug_bahnhof_s1_N4_K2_L4_4_5000.npz"
     assert common.set_file("s1", 2, 999, "/x", prefix="timing", paths=3) == "/x/timing_s1_L3_2_999.npz"
     assert common.RESULTS == os.path.join(ROOT, "experiments", "results")
+
+
+def test_paired_by_seed_interval_is_scipys_paired_t_test():
+    from scipy import stats as sps
+
+    from experiments.paper import stats
+
+    a, b = [0.071, 0.074, 0.069, 0.080, 0.072], [0.090, 0.081, 0.095, 0.084, 0.101]
+    d = stats.paired(a, b)
+    ref = sps.ttest_rel(a, b)
+    ci = ref.confidence_interval(0.95)
+    np.testing.assert_allclose([d.t, d.lo, d.hi], [ref.statistic, ci.low, ci.high], rtol=1e-10)
+    assert d.n == 5 and d.sign() == -1 and np.isclose(d.sd, np.std(np.subtract(a, b), ddof=1))
+    assert stats.paired(b, a).sign() == 1 and stats.paired(a, a[::-1]).sign() == 0
+    one = stats.against(a, 0.10)
+    assert one.sign() == -1 and np.isclose(one.mean, np.mean(a) - 0.10)
+    assert stats.paired([0.1], [0.2]).sign() == 0  # one seed: no interval, no verdict
+    with pytest.raises(ValueError, match="one value a seed"):
+        stats.paired([0.1, 0.2], [0.1])
+    assert suite.pm([1.0, 2.0, 3.0]) == "2.00 +- 1.00"  # the sample std
+
+
+def test_a_verdict_follows_the_paired_interval_and_needs_runs_at_current_defaults(tmp_path):
+    """A figure whose runs hold their algorithm's defaults gives a verdict by the rule; one whose runs predate
+    the config record, or lack an algorithm, leaves the claim pending."""
+    from experiments.paper import verdicts
+
+    def figure(gaps: dict, record_config: bool = True):
+        runs = {a: {"folder": f"checkpoints/paper/s1_{a}", "seconds": 1.0, "env_steps": 573440, "updates": 40,
+                    **({"train_config": {**verdicts.defaults(a), "env_steps": 573440}} if record_config else {})}
+                for a in gaps}
+        doc = {"seeds": 5, "env_steps_per_seed": 573440, "runs": runs,
+               "heldout": {a: [{"guarded": {"mean_gap": g, "feasible": 1.0}} for g in v] for a, v in gaps.items()},
+               "final": {a: {"normalised_reward": [-g for g in v]} for a, v in gaps.items()}}
+        (tmp_path / "fig5_comparison_s1.json").write_text(json.dumps(doc))
+
+    better, worse = [0.07, 0.072, 0.069, 0.075, 0.071], [0.13, 0.15, 0.12, 0.16, 0.14]
+    figure({"gsppo": better, "rainbow": worse})
+    v, _ = verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])
+    assert v.startswith("s1: plans **confirmed**, curves **confirmed** (5 seeds x 573,440 steps)")
+    assert "s2: pending (not run)" in v
+    figure({"gsppo": worse, "rainbow": better})
+    assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
+        "s1: plans **refuted**, curves **refuted**")
+    figure({"gsppo": better, "rainbow": better[1:] + better[:1]})
+    assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
+        "s1: plans **not shown**")
+    assert [verdicts.combine(s) for s in ([-1, -1], [-1, 0], [-1, 1], [0, 1], [0, 0])] == [
+        "confirmed", "partly confirmed", "mixed", "partly refuted", "not shown"]
+    figure({"gsppo": better, "rainbow": worse}, record_config=False)
+    assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
+        "s1: pending (trained at earlier defaults)")
+    figure({"gsppo": better})
+    assert "no run of rainbow" in verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0]
+    lines = verdicts.table(str(tmp_path))  # every claim a row, whatever is missing
+    assert len(lines) == 2 + len(verdicts.rows(str(tmp_path))) and all(r.count(" | ") >= 3 for r in lines[2:])
+
+
+def test_the_stalled_seed_study_compares_plans_with_the_optimum_unit_by_unit():
+    from types import SimpleNamespace
+
+    from experiments.studies.stalled_seed import plan_structure
+
+    exact = SimpleNamespace(target=np.array([[0, 1, -1], [2, -1, -1]]), path=np.array([[3, 0, 0], [1, 0, 0]]))
+    target, path = np.array([[0, 1, -1], [2, 0, -1]]), np.array([[3, 5, 7], [1, 0, 0]])
+    got = plan_structure(target, path, exact)
+    assert got == {"same_targets": 0.5, "same_reserve": 0.5, "same_plan": 0.0, "reserve": 1.0,
+                   "reserve_optimum": 1.5}

@@ -71,7 +71,7 @@ def markdown(doc: dict, name: str, cmd: str) -> str:
              f"`{cmd}`. Final: the mean of the last {100 * TAIL:.0f} % of the updates; held out: greedy plans of "
              f"{doc['heldout_scenarios']} {fam} scenarios with the cover guard, gap to the exact optimum, on the "
              f"bundled map (seed 999: scenarios never trained on) and on Zug (a map never trained on); the "
-             f"feasible share with the guard, and without it in brackets. Mean +- std over seeds.", "",
+             f"feasible share with the guard, and without it in brackets. Mean +- sample std over seeds.", "",
              f"![{name}]({name}.png)", "",
              "| algorithm | final normalised reward | final feasible share | held-out gap % | feasible (unguarded) "
              "| Zug gap % | Zug feasible (unguarded) | wall time (all seeds) |",

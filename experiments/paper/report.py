@@ -1,6 +1,8 @@
 """``experiments/REPORT.md`` from its template: each ``<!-- include: NAME -->`` line of
 ``experiments/paper/report_template.md`` is replaced by the artefact's Markdown table (``results/NAME.md``, its
-figure links made relative to ``experiments/``), or by a line saying it has not been run and how to run it.
+figure links made relative to ``experiments/``), or by a line saying it has not been run and how to run it;
+``<!-- verdicts -->`` by the claims' verdicts (:mod:`experiments.paper.verdicts`), ``<!-- budgets -->`` by s1's
+RL algorithms at both budgets, and ``<!-- wall-times -->`` by each artefact's budget and wall time.
 The commentary around the tables is the template's own; the tables always are the results on disk.
 
     python -m experiments report
@@ -12,6 +14,7 @@ import os
 import re
 
 from experiments import common
+from experiments.paper import verdicts
 
 TEMPLATE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "report_template.md")
 INCLUDE = re.compile(r"^<!-- include: (?P<name>[\w.-]+) -->$")
@@ -60,6 +63,12 @@ def render(template: str, results: str, prefix: str = "results/") -> str:
     for line in template.splitlines():
         if line.strip() == "<!-- wall-times -->":
             out.extend(wall_times(results))
+            continue
+        if line.strip() == "<!-- verdicts -->":
+            out.extend(verdicts.table(results))
+            continue
+        if line.strip() == "<!-- budgets -->":
+            out.extend(verdicts.budgets(results))
             continue
         m = INCLUDE.match(line.strip())
         if not m:

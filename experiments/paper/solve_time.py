@@ -123,13 +123,15 @@ def _rows(doc: dict, cell, paper: dict, unit: str, lead=lambda row: []) -> list[
 def markdown(doc: dict) -> str:
     rows = doc["by_paths"]
     names = list(next(iter(rows.values()))["methods"])
+    is_path = doc["policy"] != "shipped" and " " not in doc["policy"]  # else a description of the policy timed
+    params = f" --params {doc['policy']}" if is_path else ""
     head = ("| paths per pair | preprocessing s per scenario (map loading apart) | " + " | ".join(f"{n} ms" for n in names)
             + " | paper GSPPO / AGA s |")
     lines = ["### Table 4: solve time against paths per pair", "",
-             f"s1 sizes (7 v 4), {doc['repeats']} scenarios per path count, one scenario per call, mean +- std of "
-             f"the wall time after a compiling first call (in brackets: that first call, s). Policy: "
-             f"{doc['policy']}. `python -m experiments timing --budget {doc['budget']}"
-             f"{'' if doc['policy'] == 'shipped' else ' --params ' + doc['policy']}`; {doc['cores']} cores.", "",
+             f"s1 sizes (7 v 4), {doc['repeats']} scenarios per path count, one scenario per call, mean +- sample std "
+             f"of the wall time after a compiling first call (in brackets: that first call, s). Policy: "
+             f"{doc['policy']} (SHA-256 {doc['policy_sha256'][:12]}). `python -m experiments timing --budget "
+             f"{doc['budget']}{params}`; {doc['cores']} cores.", "",
              head, "| " + " | ".join(["---"] * (len(names) + 3)) + " |"]
     lines += _rows(doc, lambda m: f"{suite.pm(m['wall_s'], 1e3)} ({m['first_call_s']:.1f})", PAPER_SECONDS, "",
                    lambda row: [f"{row['preprocessing_s']:.2f}"])

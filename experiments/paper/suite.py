@@ -4,9 +4,10 @@ scenario sets of a budget, its training runs (skipped where they exist), learnin
 
 Every script takes ``--budget quick|full``. ``full`` is what ``experiments/REPORT.md`` shows: 1,000-scenario
 training sets on the bundled map, 5 seeds per algorithm vmapped in one ``wta train`` program, 573,440
-environment steps per seed (40 of GSPPO's default updates, 13 % of its 4.3 M), results in ``experiments/results``
-and runs in ``checkpoints/paper``; the larger families s2 and s3 (Figs 6, 7, 9, 10) at 3 seeds and half the
-steps (:attr:`Budget.per_family`), so that all three fit this 2-core CPU (s1's seven runs took 1 h 50 min).
+environment steps per seed for every algorithm and every family (40 of GSPPO's default updates, 13 % of its
+4.3 M), each algorithm at its current defaults; results in ``experiments/results`` and runs in
+``checkpoints/paper`` (kept in git: each seed's policy, ``config.json`` and ``metrics.csv``).
+:attr:`Budget.per_family` can give a family its own steps and seeds.
 ``quick`` runs each script in one to three minutes on tiny sets and writes under ``checkpoints/paper_quick``
 (never over the committed results); the tests run it.
 """
@@ -61,8 +62,7 @@ class Budget:
 
 BUDGETS = {
     "full": Budget("full", train_count=1000, heldout_count=100, env_steps=573_440, seeds=5,
-                   runs=os.path.join(common.ROOT, "checkpoints", "paper"), results=common.RESULTS,
-                   per_family=(("s2", 286_720, 3), ("s3", 286_720, 3))),
+                   runs=os.path.join(common.ROOT, "checkpoints", "paper"), results=common.RESULTS),
     "quick": Budget("quick", train_count=16, heldout_count=8, env_steps=1_792, seeds=2,
                     runs=os.path.join(common.ROOT, "checkpoints", "paper_quick"),
                     results=os.path.join(common.ROOT, "checkpoints", "paper_quick", "results"),
@@ -208,8 +208,10 @@ def pct(x: float | None, digits: int = 2) -> str:
 
 
 def pm(values, scale: float = 1.0, digits: int = 2) -> str:
-    """``mean +- std`` of finite values (``n/a`` when there are none)."""
+    """``mean +- sample std`` of finite values (``ddof = 1``; the mean alone for one value, ``n/a`` for none)."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float) * scale
     if v.size == 0:
         return "n/a"
-    return f"{v.mean():.{digits}f} +- {v.std():.{digits}f}"
+    if v.size == 1:
+        return f"{v.mean():.{digits}f}"
+    return f"{v.mean():.{digits}f} +- {v.std(ddof=1):.{digits}f}"

@@ -6,7 +6,7 @@ The paper normalises without saying how; here each figure of a plan is divided b
 optimum's plan of the same scenario, then averaged over the scenarios (so the exact optimum scores 1.0; lower is
 not always better: a plan that leaves units in reserve travels less). The RL policies are the s1 runs of Fig. 5
 (:mod:`experiments.paper.curves`, trained here where missing), each seed planned greedily with the cover guard, mean
-+- std over seeds; GSPPO also with the best of 64 sampled rollouts. Beside them: AGA, local search, the myopic
++- sample std over seeds; GSPPO also with the best of 64 sampled rollouts. Beside them: AGA, local search, the myopic
 greedy heuristic and the exact optimum. ``J`` and the gap count every scenario whose plan is feasible; the
 normalised figures count every scenario.
 
@@ -117,9 +117,10 @@ def markdown(doc: dict) -> str:
              f"value M and total time T of each plan divided by those of the exact optimum's plan of the same "
              f"scenario, averaged over scenarios (exact = 1); J and gap over the feasible plans. RL policies: the "
              f"Fig. 5 runs ({doc['seeds']} seeds, {doc['env_steps_per_seed']:,} env steps each), greedy with the "
-             f"cover guard, mean +- std over seeds. `python -m experiments table3 --budget {doc['budget']}`.", "",
+             f"cover guard, mean +- sample std over seeds. `python -m experiments table3 --budget "
+             f"{doc['budget']}`.", "",
              "| method | path length | threat value | total time | mean J | gap to optimum % | feasible | "
-             "ms per scenario (batched) | paper: path length / threat / time |",
+             "ms per scenario (the set in one call) | paper: path length / threat / time |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def paper(key):
