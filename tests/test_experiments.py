@@ -426,7 +426,7 @@ def test_sets_are_named_after_what_makes_them():
 def test_paired_by_seed_interval_is_scipys_paired_t_test():
     from scipy import stats as sps
 
-    from experiments.paper import stats
+    from experiments import stats
 
     a, b = [0.071, 0.074, 0.069, 0.080, 0.072], [0.090, 0.081, 0.095, 0.084, 0.101]
     d = stats.paired(a, b)
@@ -460,19 +460,18 @@ def test_a_verdict_follows_the_paired_interval_and_needs_runs_at_current_default
     better, worse = [0.07, 0.072, 0.069, 0.075, 0.071], [0.13, 0.15, 0.12, 0.16, 0.14]
     figure({"gsppo": better, "rainbow": worse})
     v, _ = verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])
-    assert v.startswith("s1: plans **confirmed**, curves **confirmed** (5 seeds x 573,440 steps)")
-    assert "s2: pending (not run)" in v
+    assert v == "s1 (5 x 573 k): plans **confirmed**, curves **confirmed**; s2, s3 (573 k): pending (not run)"
     figure({"gsppo": worse, "rainbow": better})
     assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
-        "s1: plans **refuted**, curves **refuted**")
+        "s1 (5 x 573 k): plans **refuted**, curves **refuted**")
     figure({"gsppo": better, "rainbow": better[1:] + better[:1]})
     assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
-        "s1: plans **not shown**")
+        "s1 (5 x 573 k): plans **not shown**")
     assert [verdicts.combine(s) for s in ([-1, -1], [-1, 0], [-1, 1], [0, 1], [0, 0])] == [
         "confirmed", "partly confirmed", "mixed", "partly refuted", "not shown"]
     figure({"gsppo": better, "rainbow": worse}, record_config=False)
     assert verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0].startswith(
-        "s1: pending (trained at earlier defaults)")
+        "s1 (573 k): pending (no recorded config); s2, s3 (573 k): pending (not run)")
     figure({"gsppo": better})
     assert "no run of rainbow" in verdicts.per_family(str(tmp_path), "comparison", [("gsppo", "rainbow")])[0]
     lines = verdicts.table(str(tmp_path))  # every claim a row, whatever is missing

@@ -2,7 +2,7 @@
 files (never typed in), so that rerunning or re-scoring an artefact updates its rows.
 
 A verdict follows a fixed rule. Where the paper says one method does better than another, each of two measures
-of :mod:`experiments.paper.curves` is compared paired by seed (:mod:`experiments.paper.stats`, 95 % t interval):
+of :mod:`experiments.paper.curves` is compared paired by seed (:mod:`experiments.stats`, 95 % t interval):
 **plans**, the greedy gap on the bundled map's held-out scenarios (lower is better), and **curves**, the final
 training reward of the learning curves, the paper's own measure in Figs 5-10 (higher is better). **Confirmed**
 where the whole interval favours the paper's side, **refuted** where it favours the other, **not shown** where it
@@ -19,7 +19,8 @@ import os
 
 import numpy as np
 
-from experiments.paper import stats, suite
+from experiments import common, stats
+from experiments.paper import suite
 
 BUDGET_KEYS = ("env_steps", "updates", "diagnostics", "algo")  # what a budget sets, not the algorithm
 FAMILIES = ("s1", "s2", "s3")
@@ -50,19 +51,26 @@ def defaults(algo: str) -> dict:
     return dataclasses.asdict(config_class(algo)())
 
 
+def config_differs(algo: str, cfg: dict) -> list[str]:
+    """The fields of a run's training config other than ``algo``'s current defaults (a field the run's record
+    lacks is one added since, and counts as its default)."""
+    want = defaults(algo)
+    return sorted(k for k in cfg if k not in BUDGET_KEYS and k in want and cfg[k] != want[k])
+
+
 def stale(doc: dict | None, algos) -> str | None:
     """Why ``doc`` cannot stand for ``algos`` at their current defaults (None: it can)."""
     if doc is None:
         return "not run"
+    algos = sorted(algos)
     missing = [a for a in algos if a not in doc.get("runs", {})]
     if missing:
         return f"no run of {', '.join(missing)}"
     for a in algos:
         cfg = doc["runs"][a].get("train_config")
         if cfg is None:
-            return "trained at earlier defaults"
-        want = defaults(a)
-        diff = sorted(k for k in set(cfg) | set(want) if k not in BUDGET_KEYS and cfg.get(k) != want.get(k))
+            return "no recorded config"
+        diff = config_differs(a, cfg)
         if diff:
             return f"{a} trained with {', '.join(diff)} other than its defaults"
     return None
@@ -82,18 +90,26 @@ def final_rewards(doc: dict, algo: str) -> list[float]:
     return list(doc["final"][algo]["normalised_reward"])
 
 
-def better(doc: dict, a: str, b: str, measure: str = "plans") -> tuple[int, str]:
-    """``(sign, text)``: -1 where ``a`` is ahead of ``b`` (paired by seed), +1 behind, 0 neither. ``measure``:
-    ``"plans"``, the greedy held-out gap (lower is ahead), or ``"curves"``, the final training reward, the
-    paper's measure in Figs 5-10 (higher is ahead)."""
-    if measure == "plans":
-        x, y, scale, unit, fmt = gaps(doc, a), gaps(doc, b), 100.0, " points", lambda v: f"{suite.pm(v, 100)} %"
-        d = stats.paired(x, y)
-        return d.sign(), f"{a} {fmt(x)} v {b} {fmt(y)}, {d.text(scale, unit)}"
-    x, y = final_rewards(doc, a), final_rewards(doc, b)
+def compare(x, y, higher_is_better: bool, scale: float, digits: int) -> tuple[int, str]:
+    """``(sign, "-0.15 [-0.78, +0.48]")`` of ``x - y`` paired by seed: -1 where ``x`` is ahead, +1 behind, 0 where
+    the interval holds zero, or where there is no interval (fewer than two seeds on both sides, or unequal seeds:
+    then the text says so)."""
+    if len(x) != len(y):
+        return 0, f"seeds differ ({len(x)} v {len(y)})"
     d = stats.paired(x, y)
-    return -d.sign(), (f"{a} {suite.pm(x, digits=4)} v {b} {suite.pm(y, digits=4)}, "
-                       f"{d.text(1.0, '', 4)}")
+    if d.n < 2:
+        return 0, "fewer than two seeds"
+    f = lambda v: f"{v * scale:+.{digits}f}"  # noqa: E731
+    return (-d.sign() if higher_is_better else d.sign()), f"{f(d.mean)} [{f(d.lo)}, {f(d.hi)}]"
+
+
+def better(doc: dict, a: str, b: str, measure: str = "plans") -> tuple[int, str]:
+    """``(sign, text)`` of ``a`` against ``b`` in a figure, paired by seed: -1 where ``a`` is ahead, +1 behind, 0
+    neither. ``measure``: ``"plans"``, the greedy held-out gap in points (lower is ahead), or ``"curves"``, the
+    final training reward, the paper's measure in Figs 5-10 (higher is ahead)."""
+    if measure == "plans":
+        return compare(gaps(doc, a), gaps(doc, b), False, 100.0, 2)
+    return compare(final_rewards(doc, a), final_rewards(doc, b), True, 1.0, 4)
 
 
 def word(sign: int) -> str:
@@ -101,26 +117,72 @@ def word(sign: int) -> str:
     return {-1: "confirmed", 1: "refuted", 0: "not shown"}[sign]
 
 
-def per_family(results: str, figure: str, pairs: list[tuple[str, str]]) -> tuple[str, str]:
-    """A claim "each ``a`` does better than its ``b``" over the families of ``figure``, on both measures (the
-    held-out plans and the training curves): (verdict, evidence)."""
-    verdicts, evidence = [], []
+def judge(doc: dict, pairs: list[tuple[str, str]], label: str) -> tuple[str, list[str]]:
+    """The verdict of "each ``a`` does better than its ``b``" on one figure-like record, both measures."""
+    parts, evidence = [], []
+    for measure in ("plans", "curves"):
+        signs, texts = [], []
+        for a, b in pairs:
+            sign, text = better(doc, a, b, measure)
+            signs.append(sign)
+            texts.append(f"{a} - {b} {text}")
+        parts.append(f"{measure} **{combine(signs)}**")
+        evidence.append(f"{label} {measure}: {'; '.join(texts)}")
+    return f"{label}: {', '.join(parts)}", evidence
+
+
+def per_family(results: str, figure: str, pairs: list[tuple[str, str]], longer: bool = False) -> tuple[str, str]:
+    """A claim "each ``a`` does better than its ``b``" on ``figure``'s families at the equal budget (and, with
+    ``longer``, on s1 at the 4.3 M-step study's): (verdict, evidence)."""
+    verdicts, evidence, pending = [], [], {}
+    algos = {x for p in pairs for x in p}
     for fam in FAMILIES:
         doc = load(results, f"fig{suite.FIGURE_OF[figure, fam]}_{figure}_{fam}")
-        why = stale(doc, {x for p in pairs for x in p})
+        why = stale(doc, algos)
         if why:
-            verdicts.append(f"{fam}: pending ({why})")
+            pending.setdefault(why, []).append(fam)
             continue
-        parts = []
-        for measure in ("plans", "curves"):
-            signs = []
-            for a, b in pairs:
-                sign, text = better(doc, a, b, measure)
-                signs.append(sign)
-                evidence.append(f"{fam} {'held-out gap' if measure == 'plans' else 'final training reward'}: {text}")
-            parts.append(f"{measure} **{combine(signs)}**")
-        verdicts.append(f"{fam}: {', '.join(parts)} ({budget_text(doc)})")
+        v, e = judge(doc, pairs, f"{fam} ({doc['seeds']} x {doc['env_steps_per_seed'] // 1000} k)")
+        verdicts.append(v)
+        evidence += e
+    if longer:
+        doc = study_4300k(results, algos)
+        if doc is not None:
+            v, e = judge(doc, pairs, f"s1 ({doc['seeds']} x {doc['env_steps_per_seed'] / 1e6:.1f} M)")
+            verdicts.append(v)
+            evidence += e
+    steps = suite.BUDGETS["full"].env_steps // 1000
+    verdicts += [f"{', '.join(fams)} ({steps} k): pending ({why})" for why, fams in pending.items()]
     return "; ".join(verdicts), "; ".join(evidence) or "none yet"
+
+
+def study_4300k(results: str, algos) -> dict | None:
+    """The baselines study's 4.3 M-step s1 runs as a figure-like record (held-out gaps of the Helsinki set, the
+    final training reward of each run's ``curve.csv``), where every run of ``algos`` was trained at its current
+    defaults; None otherwise."""
+    import csv
+
+    long = load(results, "baselines_4300k")
+    if long is None:
+        return None
+    doc = {"seeds": long["seeds"], "env_steps_per_seed": long["env_steps_per_seed"], "heldout": {}, "final": {}}
+    for a in sorted(algos):
+        labels = [f"{a} seed {s}" for s in range(long["seeds"])]
+        runs = [long["runs"].get(x) for x in labels]
+        if any(r is None for r in runs) or any(x not in long["sets"]["helsinki"] for x in labels):
+            return None
+        finals = []
+        for r in runs:
+            folder = os.path.join(common.ROOT, r["folder"])
+            with open(os.path.join(folder, "config.json"), encoding="utf-8") as fh:
+                if config_differs(a, json.load(fh)["train_config"]):
+                    return None
+            with open(os.path.join(folder, "curve.csv"), encoding="utf-8") as fh:
+                curve = [float(row["normalised_reward"]) for row in csv.DictReader(fh)]
+            finals.append(float(np.mean(curve[-max(1, round(0.1 * len(curve))):])))
+        doc["heldout"][a] = [{"guarded": {"mean_gap": long["sets"]["helsinki"][x]["mean_gap"]}} for x in labels]
+        doc["final"][a] = {"normalised_reward": finals}
+    return doc
 
 
 def combine(signs: list[int]) -> str:
@@ -137,16 +199,17 @@ def combine(signs: list[int]) -> str:
 def rl_rows(results: str) -> list[Row]:
     rows = []
     for b in BASELINES:
-        v, e = per_family(results, "comparison", [("gsppo", b)])
+        v, e = per_family(results, "comparison", [("gsppo", b)], longer=True)
         rows.append(Row(f"GSPPO beats {NAMES[b]}", "§6.1, Figs 5-7", v, e, "figs-5-7"))
-    v, e = per_family(results, "ablation", [("gsppo", "ppo")])
-    rows.append(Row("the full GSPPO beats plain PPO", "§6.2, Figs 8-10", v, e, "figs-8-10"))
+    v, e = per_family(results, "ablation", [("gsppo", "ppo-ehr"), ("gsppo", "ppo-npe"), ("gsppo", "ppo")])
+    rows.append(Row("the full GSPPO is the best of the four variants", "§6.2, Figs 8-10", v, e, "figs-8-10"))
     v, e = per_family(results, "ablation", [("gsppo", "ppo-npe"), ("ppo-ehr", "ppo")])
     rows.append(Row("EHR helps (with it v without it, NPE on and off)", "§6.2", v, e, "figs-8-10"))
     v, e = per_family(results, "ablation", [("gsppo", "ppo-ehr"), ("ppo-npe", "ppo")])
     rows.append(Row("NPE helps (with it v without it, EHR on and off)", "§6.2", v, e, "figs-8-10"))
-    v, e = per_family(results, "ablation", [("ppo-ehr", "ppo"), ("ppo-npe", "ppo")])
-    rows.append(Row("each partial variant beats PPO", "§6.2", v, e, "figs-8-10"))
+    v, _ = per_family(results, "ablation", [("ppo-ehr", "ppo"), ("ppo-npe", "ppo")])
+    rows.append(Row("each partial variant beats PPO", "§6.2", v, "ppo-ehr - ppo and ppo-npe - ppo: in the two rows "
+                    "above", "figs-8-10"))
     return rows
 
 
@@ -164,7 +227,7 @@ def scale_row(results: str) -> Row:
         evidence.append(f"{b} minus gsppo: " + ", ".join(f"{f} {100 * x.mean:+.2f}" for f, x in excess.items())
                         + " points")
         grows.append(all(excess[f].mean > excess["s1"].mean and excess[f].sign() > 0 for f in ("s2", "s3")))
-    v = "confirmed" if all(grows) else "refuted" if not any(grows) else "mixed"
+    v = "confirmed" if all(grows) else "not shown" if not any(grows) else "partly confirmed"
     if len(budgets) > 1:
         v += " (families at different budgets)"
     return Row("the baselines degrade with scale (s2, s3) while GSPPO holds", "§6.1, Figs 6-7", f"**{v}**",
@@ -178,8 +241,11 @@ def table3_rows(results: str) -> list[Row]:
         g = [doc["rows"][x]["mean_gap"] for x in doc["per_seed"]["gsppo"]]
         d = stats.against(g, doc["rows"]["aga"]["mean_gap"])
         aga = Row("GSPPO plans better than AGA", "§6.3, Table 3", f"**{word(d.sign())}** ({budget_text(doc)})",
-                  f"gsppo {suite.pm(g, 100)} % v AGA {100 * doc['rows']['aga']['mean_gap']:.2f} % above the "
-                  f"optimum on {doc['heldout_scenarios']} held-out s1 scenarios; difference {d.text()}", "table-3")
+                  f"gap to the optimum on {doc['heldout_scenarios']} held-out s1 scenarios: gsppo {suite.pm(g, 100)} % v "
+                  f"AGA {100 * doc['rows']['aga']['mean_gap']:.2f} %, {100 * d.mean:+.2f} [{100 * d.lo:+.2f}, "
+                  f"{100 * d.hi:+.2f}] points; on total time alone AGA's plans are "
+                  f"ahead ({doc['rows']['aga']['T']:.3f} v {np.mean([doc['rows'][x]['T'] for x in doc['per_seed']['gsppo']]):.3f} "
+                  f"times the optimum's)", "table-3")
     else:
         aga = Row("GSPPO plans better than AGA", "§6.3, Table 3", f"pending ({why})", "", "table-3")
     return [aga, headline_row(doc, stale(doc, ("gsppo", "rainbow", "sac")))]
@@ -189,8 +255,7 @@ def headline_row(doc: dict | None, why: str | None) -> Row:
     """The abstract's 33.54 / 51.96 / 40.71 %: GSPPO's reduction against the mean of Rainbow DQN and SAC in
     Table 3 (the one comparison that reproduces all three from the paper's own table); ours the same way."""
     claim = "abstract: 33.54 % shorter paths, 51.96 % lower threat, 40.71 % faster (against 'the benchmark')"
-    derived = ("the paper's three figures are (mean(Rainbow, SAC) - GSPPO) / mean(Rainbow, SAC) of its Table 3, "
-               "the only combination of its rows that gives all three")
+    derived = "the paper's figures are (mean(Rainbow, SAC) - GSPPO) / mean(Rainbow, SAC) of its own Table 3"
     if why:
         return Row(claim, "abstract; §7", f"pending ({why})", derived, "headline-figures")
     mean = lambda algo, k: float(np.mean([doc["rows"][x][k] for x in doc["per_seed"][algo]]))  # noqa: E731
@@ -218,11 +283,13 @@ def timing_rows(results: str) -> list[Row]:
     speed = Row("planning four orders of magnitude faster than online planning (AGA)", "abstract; Table 4",
                 f"**{'confirmed' if lo >= 1e4 else 'refuted'}**: {lo:.0f}-{hi:.0f} times faster here",
                 f"median wall time of one scenario, AGA over the policy's greedy plan, at {', '.join(by)} paths per "
-                f"pair; the paper's own Table 4 gives at most about 3,100 times (10 paths: 6,254 s v 2 s)",
+                f"pair; the paper's own Table 4 measures at most about 3,100 times (10 paths: 6,254 s v 2 s; at 20 "
+                f"paths only a bound, more than 3,800 times)",
                 "tables-4-5")
     lower = all(p < a for p, a in cpu.values())
     use = Row("lower CPU use than AGA", "Table 5", f"**{'confirmed' if lower else 'refuted'}**",
-              ", ".join(f"{k} paths {100 * p:.0f} % v {100 * a:.0f} %" for k, (p, a) in cpu.items())
+              ", ".join(f"{k} path{'' if k == '1' else 's'} {100 * p:.0f} % v {100 * a:.0f} %"
+                        for k, (p, a) in cpu.items())
               + f" of {doc['cores']} cores", "tables-4-5")
     return [speed, use]
 
@@ -230,12 +297,13 @@ def timing_rows(results: str) -> list[Row]:
 def weights_row(results: str) -> Row:
     """The paper's four statements of §6.4: at 0.7 on ``beta1`` / ``beta2`` / ``beta4`` the plans lower time /
     threat / dynamic impact, at ``beta3`` more units stay in reserve; tested on each setting's mean over the
-    held-out scenarios against the other settings."""
+    held-out scenarios against the other settings, for the exact optimum (a property of the cost ``J``) and for
+    the policies trained at each setting."""
     doc = load(results, "fig11_14_weights")
     claim = "the cost weights shift the plans towards the weighted term"
     if doc is None:
         return Row(claim, "§6.4, Figs 11-14", "pending (not run)", "", "figs-11-14")
-    settings = doc["settings"]
+    settings = sorted(doc["settings"], key=lambda s: s["setting"])
 
     def holds(planner: str) -> list[bool]:
         parts = np.array([s["planners"][planner]["parts"] for s in settings])  # [setting, part]
@@ -245,15 +313,16 @@ def weights_row(results: str) -> Row:
 
     exact, trained = holds("exact"), holds("policy trained at this setting")
     default = np.array([s["planners"]["default-weight policy"]["parts"] for s in settings])
-    moved = float(np.abs(default - default[0]).max())
+    moved = float(np.ptp(default, axis=0).max())
     which = lambda ok: ", ".join(f"beta{b + 1}" for b, x in enumerate(ok) if x) or "none"  # noqa: E731
-    v = (f"**confirmed for the optimum at {sum(exact)} of {len(exact)} weights**; a policy follows them only "
-         f"where it is trained at them")
-    return Row(claim, "§6.4, Figs 11-14", v,
-               f"statement holds (time, threat, reserve, dynamic impact at beta1..beta4) for the exact optimum at "
-               f"{which(exact)}, for the policies trained at each setting at {which(trained)}; the default-weight "
-               f"policy (it does not observe beta) moves its terms by at most {moved:.3f}; its policies were "
-               f"trained before runs recorded their config", "figs-11-14")
+    recorded = all("train_config" in s["run"] for s in settings)
+    policy = (f"policies trained at each setting: {which(trained)}" if recorded else
+              "the trained policies' part pending (no recorded config)")
+    return Row(claim, "§6.4, Figs 11-14", f"**confirmed for the exact optimum at {sum(exact)} of {len(exact)}**; "
+               f"{policy}",
+               f"the statement of each weight (time, threat, reserve, dynamic impact) holds for the optimum at "
+               f"{which(exact)}, for the trained policies at {which(trained)}; the default-weight policy's terms move "
+               f"by at most {moved:.3f} across the settings", "figs-11-14")
 
 
 def plasticity_row(results: str) -> Row:
@@ -265,11 +334,12 @@ def plasticity_row(results: str) -> Row:
     warm, npe = a["warm"]["summary"]["after_first"], a["npe"]["summary"]["minus_warm"]
     lost = warm["lo"] > 0  # a warm-started network worse than a fresh one: plasticity lost
     v = "not testable here: no plasticity loss arose" if not lost else (
-        "confirmed" if npe["hi"] < 0 else "not shown")
+        "confirmed" if npe["hi"] < 0 else "refuted" if npe["lo"] > 0 else "not shown")
     return Row(claim, "§5.2, §6.2", f"**{v}**",
-               f"{len(doc['rounds'])} task switches: warm-started minus fresh network "
-               f"{100 * warm['mean']:+.2f} points (95 % interval {100 * warm['lo']:+.2f} to {100 * warm['hi']:+.2f}); "
-               f"NPE minus warm {100 * npe['mean']:+.2f} ({100 * npe['lo']:+.2f} to {100 * npe['hi']:+.2f})",
+               f"{len(doc['rounds']) - 1} task switches, held-out gap: warm-started minus fresh network "
+               f"{100 * warm['mean']:+.2f} points (95 % bootstrap interval {100 * warm['lo']:+.2f} to "
+               f"{100 * warm['hi']:+.2f}); NPE minus warm {100 * npe['mean']:+.2f} ({100 * npe['lo']:+.2f} to "
+               f"{100 * npe['hi']:+.2f})",
                "plasticity")
 
 
@@ -283,8 +353,9 @@ def rows(results: str) -> list[Row]:
 
 
 def table(results: str) -> list[str]:
-    lines = ["| the paper's claim | where | verdict | evidence (mean +- sample std over seeds; paired difference "
-             "with its 95 % interval) |", "| --- | --- | --- | --- |"]
+    lines = ["| the paper's claim | where | verdict | evidence: paired difference by seed [95 % interval]; plans in "
+             "points of held-out gap (lower is better), curves in final training reward (higher is better) |",
+             "| --- | --- | --- | --- |"]
     for r in rows(results):
         lines.append(f"| [{r.claim}](#{r.section}) | {r.where} | {r.verdict} | {r.evidence} |")
     return lines

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from experiments import common
+from experiments import common, stats
 
 # Ablations, trained and scored like the algorithms: name -> (algo, extra `wta train` options).
 VARIANTS = {"crossq-nobrn": ("crossq", ["--critic-norm", "none"]),
@@ -225,7 +225,7 @@ def main(argv=None):
                 continue
             per = lambda key, suffix="": [rows[f"{algo} seed {s}{suffix}"][key] for s in seeds_of[algo]]  # noqa
             results["summary"].setdefault(algo, {})[name] = {
-                "mean_gap": float(np.mean(per("mean_gap"))), "std_gap": float(np.std(per("mean_gap"))),
+                "mean_gap": float(np.mean(per("mean_gap"))), "std_gap": stats.sample_std(per("mean_gap")) if len(seeds_of[algo]) > 1 else 0.0,
                 "feasible": float(np.mean(per("feasible"))),
                 "feasible_unguarded": float(np.mean(per("feasible", " unguarded"))),
                 "mean_gap_unguarded": float(np.mean(per("mean_gap", " unguarded"))), "seeds": len(seeds_of[algo])}
@@ -235,7 +235,7 @@ def main(argv=None):
     lines = [f"Greedy plans (cover guard on; feasible share without it in brackets), {args.count} held-out s1 "
              f"scenarios per map, gap to the exact optimum. Every algorithm trained {args.env_steps:,} env steps per "
              f"seed (GSPPO and PPO: rounded up to whole updates), {args.seeds} seed{plural}, on the 1,000-scenario "
-             f"Helsinki training set ({cmd}); mean +- std over seeds.",
+             f"Helsinki training set ({cmd}); mean +- sample std over seeds.",
              "", "| algorithm | Helsinki feasible (unguarded) | Helsinki mean gap | Zug feasible (unguarded) | "
              "Zug mean gap | wall time per seed |", "| --- | --- | --- | --- | --- | --- |"]
     for label in ("myopic greedy heuristic", "AGA (wta solve --method ga)"):
