@@ -210,7 +210,63 @@ def rl_rows(results: str) -> list[Row]:
     v, _ = per_family(results, "ablation", [("ppo-ehr", "ppo"), ("ppo-npe", "ppo")])
     rows.append(Row("each partial variant beats PPO", "§6.2", v, "ppo-ehr - ppo and ppo-npe - ppo: in the two rows "
                     "above", "figs-8-10"))
+    rows.append(synergy_row(results))
     return rows
+
+
+def synergy_row(results: str) -> Row:
+    """"EHR and NPE collaborate synergistically": the interaction (gsppo - ppo-ehr) - (ppo-npe - ppo), NPE's
+    effect with the GRU minus without it, paired by seed; positive on the curves / negative on the plans is
+    synergy."""
+    claim, verdicts, evidence = "EHR and NPE work together (synergy)", [], []
+    for fam in FAMILIES:
+        doc = load(results, f"fig{suite.FIGURE_OF['ablation', fam]}_ablation_{fam}")
+        why = stale(doc, ("gsppo", "ppo-ehr", "ppo-npe", "ppo"))
+        if why:
+            verdicts.append(f"{fam}: pending ({why})")
+            continue
+        parts = []
+        for measure, get, higher, scale, digits in (("plans", gaps, False, 100.0, 2),
+                                                    ("curves", final_rewards, True, 1.0, 4)):
+            x = np.subtract(get(doc, "gsppo"), get(doc, "ppo-ehr"))
+            y = np.subtract(get(doc, "ppo-npe"), get(doc, "ppo"))
+            sign, text = compare(list(x), list(y), higher, scale, digits)
+            parts.append(f"{measure} **{word(sign)}**")
+            evidence.append(f"{fam} {measure}: interaction {text}")
+        verdicts.append(f"{fam}: {', '.join(parts)}")
+    return Row(claim, "§6.2", "; ".join(verdicts), "; ".join(evidence) + " (NPE's effect with the GRU minus "
+               "without it)", "figs-8-10")
+
+
+def generalisation_row(results: str) -> Row:
+    """"The model can still be directly invoked ... without the need for replanning": a trained policy's greedy
+    plans of scenarios it never trained on, and of a map it never trained on, against the myopic heuristic."""
+    claim = "a trained policy plans unseen scenarios and maps without retraining"
+    doc = load(results, "fig8_ablation_s1")
+    why = stale(doc, ("gsppo",))
+    if why:
+        return Row(claim, "§6.3", f"pending ({why})", "", "figs-8-10")
+    g, z = gaps(doc, "gsppo"), gaps(doc, "gsppo", "heldout_zug")
+    mg, mz = doc["myopic"]["heldout"]["mean_gap"], doc["myopic"]["heldout_zug"]["mean_gap"]
+    ok = stats.against(g, mg).sign() < 0 and stats.against(z, mz).sign() < 0
+    return Row(claim, "§6.3", f"**{'confirmed' if ok else 'not shown'}** (s1, {budget_text(doc)})",
+               f"GSPPO's greedy gap on unseen Helsinki scenarios {suite.pm(g, 100)} %, on Zug (a map never trained "
+               f"on) {suite.pm(z, 100)} %; the myopic heuristic {100 * mg:.2f} / {100 * mz:.2f} %", "figs-8-10")
+
+
+def plateau_row(results: str) -> Row:
+    """"GSPPO's average reward ... plateaus near zero": the final training reward at each budget."""
+    claim = "GSPPO's training reward plateaus near zero (the optimum)"
+    doc, long = load(results, "fig5_comparison_s1"), study_4300k(results, ("gsppo",))
+    parts = []
+    if not stale(doc, ("gsppo",)):
+        parts.append(f"{budget_text(doc)}: {suite.pm(final_rewards(doc, 'gsppo'), digits=3)}")
+    if long is not None:
+        parts.append(f"{budget_text(long)}: {suite.pm(final_rewards(long, 'gsppo'), digits=3)}")
+    if not parts:
+        return Row(claim, "§6.1, Fig. 5", "pending (not run)", "", "figs-5-7")
+    return Row(claim, "§6.1, Fig. 5", "**not reached at these budgets**",
+               "s1 final training reward (0 is the optimum; sampled episodes), " + "; ".join(parts), "figs-5-7")
 
 
 def scale_row(results: str) -> Row:
@@ -344,7 +400,8 @@ def plasticity_row(results: str) -> Row:
 
 
 def rows(results: str) -> list[Row]:
-    return [*rl_rows(results), scale_row(results), *table3_rows(results), *timing_rows(results),
+    return [plateau_row(results), *rl_rows(results), scale_row(results), generalisation_row(results),
+            *table3_rows(results), *timing_rows(results),
             weights_row(results), plasticity_row(results),
             Row("abstract: 94.16 % higher convergence performance", "abstract; §7",
                 "**not testable**: the paper defines neither the measure nor its baseline, and no table of it "
