@@ -100,7 +100,10 @@ def test_rescore_quick_scores_the_runs_on_disk_and_trains_nothing(comparison, fo
     assert sorted(os.listdir(base / "runs")) == runs_before, "nothing trained"
     again = json.loads((base / "results" / "fig5_comparison_s1.json").read_text())
     assert again["heldout"] == first["heldout"] and again["final"] == first["final"]
-    assert again["runs"]["gsppo"]["train_config"]["hidden"] == 16 and again["runs"]["gsppo"]["source"] is not None
+    record = again["runs"]["gsppo"]
+    assert record["train_config"]["hidden"] == 16 and "source" in record  # None outside a git checkout
+    if record["source"] is not None:
+        assert len(record["source"]["commit"]) == 40 and isinstance(record["source"]["modified"], bool)
     assert (base / "results" / "fig8_ablation_s1.json").exists()
     report = (base / "results" / "REPORT.md").read_text()
     assert "| the paper's claim |" in report and "other than its defaults" in report  # quick runs: no verdict

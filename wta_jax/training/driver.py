@@ -65,16 +65,18 @@ def resolve_updates(cfg: CommonConfig, n_units: int, chunk: int) -> tuple[Common
 
 
 def source_commit() -> dict | None:
-    """The git commit of the code that runs (``{"commit": sha, "modified": bool}``, modified: tracked files
-    changed since it), or None outside a git checkout (an installed wheel) or without git."""
+    """The git commit of the code that runs (``{"commit": sha, "modified": bool}``, modified: the package's
+    tracked files, ``wta_jax/`` and ``preprocessing/``, changed since it; result files do not count), or None
+    outside a git checkout (an installed wheel) or without git."""
     import subprocess
 
-    here = os.path.dirname(os.path.abspath(__file__))
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = [package, os.path.realpath(os.path.join(package, "preprocessing"))]
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=package, capture_output=True, text=True, timeout=10)
         if sha.returncode != 0:
             return None
-        diff = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+        diff = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *code], cwd=package,
                               capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
