@@ -431,9 +431,11 @@ def budgets(results: str) -> list[str]:
             seeds = sorted(k for k in long["sets"]["helsinki"] if k.startswith(f"{a} seed ") and
                            not k.endswith("unguarded"))
             longer[a] = [long["sets"]["helsinki"][k]["mean_gap"] for k in seeds]
-    head = [f"| algorithm | {fig5['env_steps_per_seed']:,} steps x {fig5['seeds']} seeds: gap % | minus GSPPO |"
+    head = [f"| algorithm | {fig5['env_steps_per_seed']:,} steps x {fig5['seeds']} seeds: gap % | minus GSPPO [95 % "
+            f"interval] |"
             if short else "| algorithm | 573,440 steps: gap % | minus GSPPO |",
-            f" {long['env_steps_per_seed']:,} steps x {long['seeds']} seeds: gap % | minus GSPPO |" if long else
+            f" {long['env_steps_per_seed']:,} steps x {long['seeds']} seeds: gap % | minus GSPPO [95 % interval] |"
+            if long else
             " 4.3 M steps | |"]
     lines = ["".join(head), "| --- | --- | --- | --- | --- |"]
 
@@ -442,7 +444,7 @@ def budgets(results: str) -> list[str]:
             return "pending | "
         if a == "gsppo":
             return f"{suite.pm(table[a], 100)} | "
-        return f"{suite.pm(table[a], 100)} | {stats.paired(table[a], table['gsppo']).text()}"
+        return f"{suite.pm(table[a], 100)} | {compare(table[a], table['gsppo'], False, 100.0, 2)[1]}"
 
     for a in algos:
         lines.append(f"| {a} | {cells(short, a)} | {cells(longer, a)} |")
