@@ -19,6 +19,14 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 
     os.environ["WTA_CACHE_DIR"] = os.path.join(default_cache_dir(), "xdist-" + os.environ["PYTEST_XDIST_WORKER"])
 
+# JAX's persistent compilation cache stays off inside the test processes (a `wta` command run in-process turns it
+# on for the rest of its process): writing one CPU executable to it crashed a worker with a segmentation fault, and
+# the tests gained nothing from it (tests/test_guard.py 146 s without it, 156 s with it). The `wta` commands the
+# tests start as subprocesses keep it, as users get it.
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_compilation_cache", False)
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
