@@ -10,9 +10,9 @@ import pytest
 from wta_jax.env import make_env_data
 from wta_jax.io import set_params
 from wta_jax.model import scenarios_from_set
-from wta_jax.agents.gsppo import GsppoConfig, make_parts
+from wta_jax.agents.gsppo import GsppoConfig, make_parts, sequences
 from wta_jax.agents.microbatch import micro_batches, sliced, summed_grad
-from wta_jax.agents.networks import masked_max
+from wta_jax.agents.networks import Dense, masked_max
 
 from tiny import TINY
 
@@ -55,6 +55,33 @@ def test_masked_max_and_its_gradient_are_jax_own_ties_included():
     np.testing.assert_allclose(mine(x), jaxs(x))
     np.testing.assert_allclose(jax.grad(mine)(x), jax.grad(jaxs)(x))  # the tie in row 0 shares its gradient
     assert float(jax.grad(mine)(x)[0, 1]) == 0.5
+
+
+def test_sequences_are_chunks_of_each_environments_rollout():
+    T, E, seq_len = 6, 5, 3
+    x = jax.random.normal(jax.random.PRNGKey(0), (T, E, 2, 4))
+    index = jnp.array([[0, 7], [9, 4]])  # sequence s: chunk s // E of environment s % E
+    got = sequences(x.reshape((T // seq_len, seq_len) + x.shape[1:]), index)
+    chex.assert_shape(got, (2, 2, seq_len, 2, 4))
+    for (i, j), s in np.ndenumerate(np.asarray(index)):
+        chunk, env = divmod(int(s), E)
+        np.testing.assert_array_equal(got[i, j], x[chunk * seq_len:(chunk + 1) * seq_len, env])
+
+
+def test_dense_over_rows_is_flax_dense_with_its_names():
+    import flax.linen as nn
+
+    x = jax.random.normal(jax.random.PRNGKey(1), (3, 4, 5, 7))
+    mine, flax_own = Dense(6), nn.Dense(6)
+    params = mine.init(jax.random.PRNGKey(2), x)
+    structure = jax.tree_util.tree_structure
+    assert structure(params) == structure(flax_own.init(jax.random.PRNGKey(2), x))  # kernel, bias
+    y = mine.apply(params, x)
+    chex.assert_shape(y, (3, 4, 5, 6))
+    np.testing.assert_allclose(y, flax_own.apply(params, x), rtol=1e-6, atol=1e-6)
+    g = jax.grad(lambda p: (mine.apply(p, x) ** 2).sum())(params)
+    want = jax.grad(lambda p: (flax_own.apply(p, x) ** 2).sum())(params)
+    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5), g, want)
 
 
 @pytest.mark.slow

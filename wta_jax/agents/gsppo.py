@@ -172,6 +172,16 @@ def gae(cfg: GsppoConfig, traj: Transition, last_value: chex.Array) -> tuple[che
     return adv, adv + traj.value
 
 
+def sequences(x: chex.Array, index: chex.Array) -> chex.Array:
+    """The sequences ``index [...]`` of a rollout seen as chunks, ``x [C, seq_len, E, ...]`` (``[T, E, ...]``
+    reshaped, no copy): ``[..., seq_len, ...]``, sequence ``s`` being chunk ``s // E`` of environment ``s % E``,
+    its steps one after another. One gather from the rollout's own layout: no transposed copy of the whole
+    rollout (``[T, E, ...]`` to ``[E, T, ...]``, 200 MB of option features at 1,024 environments) is made."""
+    n_env = x.shape[2]
+    chunk, env = (index // n_env)[..., None], (index % n_env)[..., None]
+    return x[chunk, jnp.arange(x.shape[1]), env]
+
+
 def make_train(cfg: GsppoConfig, params_model: Params) -> Callable:
     """``train(key, data) -> (runner_state, metrics)``: the whole training in one scan (jit it)."""
     init, update = make_parts(cfg, params_model)
@@ -270,15 +280,11 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
         _, _, last_value = net.apply(runner.params, runner.h, runner.obs, runner.last_done)
         adv, targets = gae(cfg, traj, last_value)
 
-        # Sequences, stored one after another: [T, E, ...] -> [E * T / seq_len, seq_len, ...].
+        # Sequences of seq_len steps: the rollout's [T, E, ...] seen as [C, seq_len, E, ...] (no copy), gathered
+        # per minibatch (sequences()).
         n_chunks = cfg.num_steps // cfg.seq_len
-
-        def to_seq(x):
-            x = x.reshape((n_chunks, cfg.seq_len) + x.shape[1:])  # [C, seq, E, ...]
-            x = jnp.swapaxes(x, 1, 2)  # [C, E, seq, ...]
-            return x.reshape((n_chunks * n_env, cfg.seq_len) + x.shape[3:])
-
-        seqs = jax.tree_util.tree_map(to_seq, (traj, adv, targets))
+        seqs = jax.tree_util.tree_map(lambda x: x.reshape((n_chunks, cfg.seq_len) + x.shape[1:]),
+                                      (traj, adv, targets))
         n_seq = n_chunks * n_env
         opt_state = runner.opt_state
         key, k_epochs, k_npe = jax.random.split(runner.key, 3)
@@ -297,7 +303,7 @@ def make_parts(cfg: GsppoConfig, params_model: Params) -> tuple[Callable, Callab
 
             def minibatch(carry, index):
                 params, opt_state = carry
-                seq, a, tg = jax.tree_util.tree_map(lambda x: jnp.take(x, index, axis=0, mode="clip"), seqs)
+                seq, a, tg = jax.tree_util.tree_map(lambda x: sequences(x, index), seqs)
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 count = a.size
                 grads, sums = summed_grad(lambda q, part: loss_sums(q, *part, ent_coef, count), params,

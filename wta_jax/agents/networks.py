@@ -61,6 +61,19 @@ def _masked_max_bwd(axes, res, g):
 masked_max.defvjp(_masked_max_fwd, _masked_max_bwd)
 
 
+class Dense(nn.Dense):
+    """``flax.linen.Dense`` applied to its input flattened to rows ``[R, F]`` (``R`` the product of the leading
+    axes), the output reshaped back: the same numbers. On a CPU the kernel's gradient of a product over several
+    leading axes (``[B, K, L, F]``: a contraction over three axes) runs several times slower than over one.
+    Named ``Dense`` so that its parameters keep flax's names (``Dense_0``, ...)."""
+
+    @nn.compact
+    def __call__(self, x):
+        lead = x.shape[:-1]
+        y = super().__call__(x.reshape((-1, x.shape[-1])))
+        return y.reshape(lead + y.shape[-1:])
+
+
 class MLP(nn.Module):
     """Dense layers, ReLU between them (after a layer normalisation where ``layer_norm``), the last linear."""
 
@@ -73,7 +86,7 @@ class MLP(nn.Module):
         for i, f in enumerate(self.features):
             last = i == len(self.features) - 1
             scale = self.final_scale if last else jnp.sqrt(2.0)
-            x = nn.Dense(f, kernel_init=orthogonal(scale), bias_init=nn.initializers.zeros)(x)
+            x = Dense(f, kernel_init=orthogonal(scale), bias_init=nn.initializers.zeros)(x)
             if not last:
                 x = nn.relu(nn.LayerNorm(name=f"LayerNorm_{i}")(x) if self.layer_norm else x)
                 self.sow("intermediates", f"hidden{i}_act", x)  # plasticity diagnostics (a no-op unless collected)
@@ -217,7 +230,7 @@ def gru_sequence(gru: dict, h0: chex.Array, x: chex.Array, reset: chex.Array) ->
     b_x = jnp.concatenate([gru[g]["bias"] for g in ("ir", "iz", "in")], -1)
     w_h = jnp.concatenate([gru[g]["kernel"] for g in ("hr", "hz", "hn")], -1)
     b_h = jnp.concatenate([jnp.zeros((2 * H,), w_h.dtype), gru["hn"]["bias"]])
-    xs = x @ w_x + b_x  # [T, B, 3H]
+    xs = (x.reshape(-1, H) @ w_x + b_x).reshape(x.shape[:-1] + (3 * H,))  # [T, B, 3H], one 2-D product
 
     def step(h, inp):
         x_t, start = inp
@@ -247,12 +260,12 @@ class Policy(nn.Module):
     @nn.compact
     def __call__(self, unit, tgt, opt, ctx, reserve):
         H = self.hidden
-        dense = lambda name, bias=False: nn.Dense(H, use_bias=bias, name=name,  # noqa: E731
+        dense = lambda name, bias=False: Dense(H, use_bias=bias, name=name,  # noqa: E731
                                                   kernel_init=orthogonal(jnp.sqrt(2.0)))
         x = opt + dense("target_in", True)(tgt)[..., None, :] + dense("context_in")(ctx)[..., None, None, :]
         hidden = nn.relu(nn.LayerNorm(name="scorer_norm")(x) if self.layer_norm else x)
         self.sow("intermediates", "scorer_act", hidden)
-        score = nn.Dense(1, kernel_init=orthogonal(0.01), name="option_out")(hidden)[..., 0]
+        score = Dense(1, kernel_init=orthogonal(0.01), name="option_out")(hidden)[..., 0]
         res = MLP((H, 1), final_scale=0.01, layer_norm=self.layer_norm, name="reserve_scorer")(
             jnp.concatenate([unit, ctx, reserve], -1))[..., 0]
         return score, res  # [..., K, L], [...]
