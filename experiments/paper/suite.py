@@ -112,11 +112,12 @@ def train(algo: str, set_path: str, out: str, budget: Budget, extra: tuple[str, 
     return common.train_run(out, algo, set_path, options)
 
 
-def read_metrics(out: str) -> list[dict]:
-    import csv
+def read_metrics(out: str, name: str = "metrics.csv") -> list[dict]:
+    """The rows of a run's ``metrics.csv`` (or of another of its tables, ``name``: ``curve.csv``) as numbers,
+    an empty cell as NaN (:func:`wta_jax.training.driver.read_metrics`)."""
+    from wta_jax.training.driver import read_metrics as read
 
-    with open(os.path.join(out, "metrics.csv"), encoding="utf-8") as fh:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    return read(os.path.join(out, name))
 
 
 def curve(rows: list[dict], key: str, seeds: int, rng_seed: int = 0) -> dict:

@@ -160,7 +160,6 @@ def study_4300k(results: str, algos) -> dict | None:
     """The baselines study's 4.3 M-step s1 runs as a figure-like record (held-out gaps of the Helsinki set, the
     final training reward of each run's ``curve.csv``), where every run of ``algos`` was trained at its current
     defaults; None otherwise."""
-    import csv
 
     long = load(results, "baselines_4300k")
     if long is None:
@@ -177,8 +176,7 @@ def study_4300k(results: str, algos) -> dict | None:
             with open(os.path.join(folder, "config.json"), encoding="utf-8") as fh:
                 if config_differs(a, json.load(fh)["train_config"]):
                     return None
-            with open(os.path.join(folder, "curve.csv"), encoding="utf-8") as fh:
-                curve = [float(row["normalised_reward"]) for row in csv.DictReader(fh)]
+            curve = [row["normalised_reward"] for row in suite.read_metrics(folder, "curve.csv")]
             finals.append(float(np.mean(curve[-max(1, round(0.1 * len(curve))):])))
         doc["heldout"][a] = [{"guarded": {"mean_gap": long["sets"]["helsinki"][x]["mean_gap"]}} for x in labels]
         doc["final"][a] = {"normalised_reward": finals}

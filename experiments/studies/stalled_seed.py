@@ -20,7 +20,6 @@ Writes ``experiments/results/stalled_seed.{json,md,png}``; the continuation runs
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import time
 
@@ -34,11 +33,6 @@ OUT = os.path.join(common.ROOT, "checkpoints", "stalled_seed")
 NAME = "stalled_seed"
 DIAGNOSTICS = ("entropy", "dormant_context", "dormant_summary", "dormant_scorer", "dormant_value", "saturated_gru",
                "srank_context", "srank_summary", "norm_encoder", "norm_policy", "norm_value")
-
-
-def read_csv(path: str) -> list[dict]:
-    with open(path, encoding="utf-8") as fh:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
 def plan_structure(target: np.ndarray, path: np.ndarray, exact) -> dict:
@@ -71,13 +65,13 @@ def main(argv=None):
     curves, continued = {}, {}
     for s in args.seeds:
         run = os.path.join(RUNS, f"gsppo_4300800_seed{s}")
-        curves[s] = read_csv(os.path.join(run, "curve.csv"))
+        curves[s] = suite.read_metrics(run, "curve.csv")
         pol = load_policy(os.path.join(run, "params.msgpack"))
         t, q = plan_set(pol, p, data, 0)
         out = common.train_run(os.path.join(OUT, f"seed{s}_plus{args.updates}"), "gsppo", train_set,
                                ["--init", os.path.join(run, "params.msgpack"), "--updates", str(args.updates),
                                 "--seed", str(s)], label=f"seed {s} continued")
-        rows = read_csv(os.path.join(out, "metrics.csv"))
+        rows = suite.read_metrics(out)
         continued[s] = rows
         t2, q2 = plan_set(load_policy(os.path.join(out, "params.msgpack")), p, data, 0)
         doc["seeds"][s] = {
