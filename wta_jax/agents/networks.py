@@ -261,7 +261,7 @@ class Policy(nn.Module):
     def __call__(self, unit, tgt, opt, ctx, reserve):
         H = self.hidden
         dense = lambda name, bias=False: Dense(H, use_bias=bias, name=name,  # noqa: E731
-                                                  kernel_init=orthogonal(jnp.sqrt(2.0)))
+                                               kernel_init=orthogonal(jnp.sqrt(2.0)))
         x = opt + dense("target_in", True)(tgt)[..., None, :] + dense("context_in")(ctx)[..., None, None, :]
         hidden = nn.relu(nn.LayerNorm(name="scorer_norm")(x) if self.layer_norm else x)
         self.sow("intermediates", "scorer_act", hidden)
