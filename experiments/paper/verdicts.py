@@ -160,7 +160,6 @@ def study_4300k(results: str, algos) -> dict | None:
     """The baselines study's 4.3 M-step s1 runs as a figure-like record (held-out gaps of the Helsinki set, the
     final training reward of each run's ``curve.csv``), where every run of ``algos`` was trained at its current
     defaults; None otherwise."""
-
     long = load(results, "baselines_4300k")
     if long is None:
         return None
